@@ -1,0 +1,218 @@
+"""The split-point contract: how to run a Hugging Face LLM below and above a cut.
+
+A family module (t5.py, llama.py, ...) subclasses :class:`EncoderDecoderAdapter` or
+:class:`DecoderOnlyAdapter`, implements a handful of small methods that know where the
+family keeps its blocks and how it calls them, and registers itself for the HF
+``config.model_type`` values it covers. Everything else (validation, generation, the
+hook that injects the CMT during decoding) is shared here.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from contextlib import contextmanager
+from typing import Callable, ClassVar, Iterator
+
+import torch
+from torch import Tensor, nn
+
+from ..errors import ConfigError
+from ..registry import Registry
+
+ADAPTERS: Registry[type["SplitAdapter"]] = Registry(
+    "model family",
+    "To add one, write a SplitAdapter subclass in crossllm/adapters/<family>.py and decorate it with "
+    "@register_adapter('<model_type>') (see README, 'Adding a model family').",
+)
+
+
+def register_adapter(*model_types: str):
+    def deco(cls):
+        cls.model_types = tuple(model_types)
+        return ADAPTERS.register(*model_types)(cls)
+
+    return deco
+
+
+def adapter_for(llm: nn.Module, split: int | None = None) -> "SplitAdapter":
+    model_type = getattr(llm.config, "model_type", None)
+    if model_type not in ADAPTERS:
+        raise ConfigError(
+            f"unsupported architecture {model_type!r} ({type(llm).__name__}); registered families: "
+            f"{', '.join(ADAPTERS.names())}. {ADAPTERS.how_to_add}"
+        )
+    return ADAPTERS.get(model_type)(llm, split)
+
+
+class SplitAdapter(ABC):
+    """Runs a frozen HF model in two halves around ``split``."""
+
+    model_types: ClassVar[tuple[str, ...]] = ()
+    is_encoder_decoder: ClassVar[bool]
+
+    def __init__(self, llm: nn.Module, split: int | None = None):
+        self.llm = llm
+        self.config = llm.config
+        lo, hi = self.split_range
+        if split is None:
+            split = self.default_split
+        if not isinstance(split, int) or not lo <= split <= hi:
+            raise ConfigError(
+                f"split={split!r} is out of range for {self.config.model_type} with {self.num_blocks} "
+                f"{'encoder ' if self.is_encoder_decoder else ''}blocks; valid: {lo}..{hi} "
+                f"(default {self.default_split})"
+            )
+        self.split = split
+
+    # --- what a family module provides
+    @property
+    @abstractmethod
+    def blocks(self) -> nn.ModuleList:
+        """The block list that ``split`` indexes (the encoder's for encoder-decoder models)."""
+
+    @property
+    def num_blocks(self) -> int:
+        return len(self.blocks)
+
+    @property
+    def hidden_size(self) -> int:
+        return int(getattr(self.config, "d_model", None) or self.config.hidden_size)
+
+    @property
+    @abstractmethod
+    def split_range(self) -> tuple[int, int]: ...
+
+    @property
+    @abstractmethod
+    def default_split(self) -> int: ...
+
+    @abstractmethod
+    def lower(self, input_ids: Tensor, attention_mask: Tensor) -> Tensor:
+        """Hidden states at the split, (B, L, H)."""
+
+    @abstractmethod
+    def upper_logits(self, hidden: Tensor, attention_mask: Tensor, labels: Tensor | None = None) -> Tensor:
+        """Logits of the stack above the split, given the (CMT-modified) hidden states."""
+
+    # LoRA defaults for the baselines: names of the linear layers to adapt.
+    lora_target_modules: ClassVar[tuple[str, ...]] = ()
+
+    def upper_module_prefixes(self) -> list[str]:
+        """Qualified-name prefixes of the modules above the split (for CMT + LoRA)."""
+        raise NotImplementedError
+
+
+class EncoderDecoderAdapter(SplitAdapter):
+    """``split=k`` cuts after encoder block k; k = n (the default) cuts at the encoder output
+    (after the final encoder norm), which is where CrossT5 inserts the CMT."""
+
+    is_encoder_decoder = True
+
+    @property
+    def split_range(self) -> tuple[int, int]:
+        return 1, self.num_blocks
+
+    @property
+    def default_split(self) -> int:
+        return self.num_blocks
+
+    @abstractmethod
+    def encoder_part(self, hidden: Tensor | None, input_ids: Tensor | None, attention_mask: Tensor,
+                     start: int, end: int, finish: bool) -> Tensor:
+        """Run encoder blocks [start, end) (embedding first when ``input_ids`` is given,
+        the final encoder norm last when ``finish``)."""
+
+    def lower(self, input_ids: Tensor, attention_mask: Tensor) -> Tensor:
+        at_boundary = self.split == self.num_blocks
+        return self.encoder_part(None, input_ids, attention_mask, 0, self.split, finish=at_boundary)
+
+    def encoder_output(self, hidden: Tensor, attention_mask: Tensor) -> Tensor:
+        """The rest of the encoder above the split (nothing at the boundary)."""
+        if self.split == self.num_blocks:
+            return hidden
+        return self.encoder_part(hidden, None, attention_mask, self.split, self.num_blocks, finish=True)
+
+    def upper_logits(self, hidden: Tensor, attention_mask: Tensor, labels: Tensor | None = None,
+                     decoder_input_ids: Tensor | None = None) -> Tensor:
+        from transformers.modeling_outputs import BaseModelOutput
+
+        enc = BaseModelOutput(last_hidden_state=self.encoder_output(hidden, attention_mask))
+        out = self.llm(encoder_outputs=enc, attention_mask=attention_mask, labels=labels,
+                       decoder_input_ids=decoder_input_ids, use_cache=False)
+        return out.logits
+
+    def generate(self, hidden: Tensor, attention_mask: Tensor, **gen_kwargs) -> Tensor:
+        """Generated ids (decoder side only) from the hidden states at the split."""
+        from transformers.modeling_outputs import BaseModelOutput
+
+        enc = BaseModelOutput(last_hidden_state=self.encoder_output(hidden, attention_mask))
+        return self.llm.generate(encoder_outputs=enc, attention_mask=attention_mask, **gen_kwargs)
+
+
+class DecoderOnlyAdapter(SplitAdapter):
+    """``split=k`` cuts after decoder block k (1..n-1), default n // 2."""
+
+    is_encoder_decoder = False
+
+    @property
+    def split_range(self) -> tuple[int, int]:
+        return 1, self.num_blocks - 1
+
+    @property
+    def default_split(self) -> int:
+        return max(1, self.num_blocks // 2)
+
+    @abstractmethod
+    def embed(self, input_ids: Tensor, position_ids: Tensor) -> Tensor: ...
+
+    @abstractmethod
+    def block_context(self, hidden: Tensor, attention_mask: Tensor, position_ids: Tensor) -> dict:
+        """Whatever the family's blocks need besides the hidden states (masks, rotary tables)."""
+
+    @abstractmethod
+    def run_block(self, index: int, hidden: Tensor, ctx: dict) -> Tensor: ...
+
+    @abstractmethod
+    def head(self, hidden: Tensor) -> Tensor:
+        """Final norm + LM head."""
+
+    @staticmethod
+    def positions(attention_mask: Tensor) -> Tensor:
+        """Position ids that skip left padding, as HF generation computes them."""
+        pos = attention_mask.long().cumsum(-1) - 1
+        return pos.clamp(min=0)
+
+    def lower(self, input_ids: Tensor, attention_mask: Tensor) -> Tensor:
+        pos = self.positions(attention_mask)
+        hidden = self.embed(input_ids, pos)
+        ctx = self.block_context(hidden, attention_mask, pos)
+        for i in range(self.split):
+            hidden = self.run_block(i, hidden, ctx)
+        return hidden
+
+    def upper_logits(self, hidden: Tensor, attention_mask: Tensor, labels: Tensor | None = None) -> Tensor:
+        pos = self.positions(attention_mask)
+        ctx = self.block_context(hidden, attention_mask, pos)
+        for i in range(self.split, self.num_blocks):
+            hidden = self.run_block(i, hidden, ctx)
+        return self.head(hidden)
+
+    @contextmanager
+    def inject(self, fn: Callable[[Tensor], Tensor]) -> Iterator[None]:
+        """While active, ``fn`` rewrites the hidden states leaving block ``split`` in every
+        forward pass of the HF model (used for KV-cached generation with HF's own loop)."""
+
+        def hook(_module, _args, output):
+            if isinstance(output, tuple):
+                return (fn(output[0]),) + tuple(output[1:])
+            return fn(output)
+
+        handle = self.blocks[self.split - 1].register_forward_hook(hook)
+        try:
+            yield
+        finally:
+            handle.remove()
+
+    def generate(self, input_ids: Tensor, attention_mask: Tensor, **gen_kwargs) -> Tensor:
+        """New ids only (the prompt is cut off)."""
+        out = self.llm.generate(input_ids=input_ids, attention_mask=attention_mask, **gen_kwargs)
+        return out[:, input_ids.shape[1]:]

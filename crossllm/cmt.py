@@ -1,0 +1,123 @@
+"""PTAE's crossmodal transformer (CMT): language queries attend to the action encoding.
+
+Structure follows PTAE/CrossT5: each modality is projected (linear, ReLU, dropout,
+LayerNorm), sinusoidal positions are added to the language query, then N post-norm
+layers of cross-attention + feed-forward. There is no self-attention between language
+positions, so every position depends only on itself and the action: in a decoder-only
+model the CMT keeps causality by construction.
+
+Differences from the released code, each deliberate:
+- padding is masked (the original attended to zero-padded action steps);
+- each modality has its own input LayerNorm (the original shared one between them);
+- with N > 1 layers every layer attends to the action (the original fed layer i's
+  language-length output to layer i+1 as key/value); N = 1, the default, is identical;
+- the language output is residual, ``hidden + W·h``, with W zero-initialised by default.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+
+def sinusoidal_positions(positions: Tensor, dim: int) -> Tensor:
+    """(..., ) integer positions -> (..., dim) sin/cos table, interleaved as in PTAE."""
+    half = torch.arange(dim // 2, device=positions.device, dtype=torch.float32)
+    freq = torch.exp(-math.log(10000.0) * 2 * half / dim)
+    angles = positions.float().unsqueeze(-1) * freq
+    out = torch.zeros(*positions.shape, dim, device=positions.device)
+    out[..., 0::2] = torch.sin(angles)
+    out[..., 1::2] = torch.cos(angles)[..., : dim // 2]
+    return out
+
+
+@dataclass
+class ActionMemory:
+    """Per-layer keys/values of the action encoding, computed once per batch or generation."""
+
+    keys: list[Tensor]  # (B, heads, T, d_head) per layer
+    values: list[Tensor]
+    mask: Tensor  # (B, T) bool, True = valid step
+
+    def expand(self, batch: int) -> "ActionMemory":
+        """Repeat each sample for beams / sampled continuations (HF expands the batch in place)."""
+        b = self.mask.shape[0]
+        if batch == b:
+            return self
+        if batch % b:
+            raise ValueError(f"cannot expand action memory of batch {b} to {batch}")
+        r = batch // b
+        rep = lambda t: t.repeat_interleave(r, dim=0)  # noqa: E731
+        return ActionMemory([rep(k) for k in self.keys], [rep(v) for v in self.values], rep(self.mask))
+
+
+class CrossAttentionLayer(nn.Module):
+    def __init__(self, width: int, heads: int, ff: int, dropout: float):
+        super().__init__()
+        self.heads = heads
+        self.q = nn.Linear(width, width)
+        self.k = nn.Linear(width, width)
+        self.v = nn.Linear(width, width)
+        self.o = nn.Linear(width, width)
+        self.attn_norm = nn.LayerNorm(width)
+        self.ff = nn.Sequential(nn.Linear(width, ff), nn.ReLU(), nn.Dropout(dropout), nn.Linear(ff, width))
+        self.ff_norm = nn.LayerNorm(width)
+        self.dropout = nn.Dropout(dropout)
+        for lin in (self.q, self.k, self.v, self.o):  # PTAE's init
+            nn.init.xavier_normal_(lin.weight)
+            nn.init.zeros_(lin.bias)
+
+    def _split(self, x: Tensor) -> Tensor:
+        b, n, w = x.shape
+        return x.view(b, n, self.heads, w // self.heads).transpose(1, 2)
+
+    def memory(self, action: Tensor) -> tuple[Tensor, Tensor]:
+        return self._split(self.k(action)), self._split(self.v(action))
+
+    def forward(self, x: Tensor, keys: Tensor, values: Tensor, mask: Tensor) -> Tensor:
+        b, n, w = x.shape
+        q = self._split(self.q(x))
+        attn_mask = mask[:, None, None, :]  # bool: True = attend
+        att = F.scaled_dot_product_attention(q, keys, values, attn_mask=attn_mask)
+        att = self.o(att.transpose(1, 2).reshape(b, n, w))
+        x = self.attn_norm(x + self.dropout(att))
+        return self.ff_norm(x + self.dropout(self.ff(x)))
+
+
+class CrossmodalTransformer(nn.Module):
+    """``forward(hidden, positions, memory) -> (hidden + W·h, h)``; h feeds the action decoder."""
+
+    def __init__(self, hidden_size: int, action_size: int, width: int | None = None, layers: int = 1,
+                 heads: int = 4, ff: int = 1024, dropout: float = 0.25, residual_init: str = "zero"):
+        super().__init__()
+        width = width or hidden_size
+        if width % heads:
+            raise ValueError(f"CMT width {width} is not divisible by {heads} heads")
+        self.width = width
+        self.lang_in = nn.Linear(hidden_size, width)
+        self.lang_norm = nn.LayerNorm(width)
+        self.action_in = nn.Linear(action_size, width)
+        self.action_norm = nn.LayerNorm(width)
+        self.dropout = nn.Dropout(dropout)
+        self.layers = nn.ModuleList(CrossAttentionLayer(width, heads, ff, dropout) for _ in range(layers))
+        self.residual = nn.Linear(width, hidden_size)  # W: the CMT's way back into the LLM
+        if residual_init == "zero":
+            nn.init.zeros_(self.residual.weight)
+            nn.init.zeros_(self.residual.bias)
+
+    def memory(self, action: Tensor, mask: Tensor) -> ActionMemory:
+        a = self.action_norm(self.dropout(F.relu(self.action_in(action))))
+        kv = [layer.memory(a) for layer in self.layers]
+        return ActionMemory([k for k, _ in kv], [v for _, v in kv], mask.bool())
+
+    def forward(self, hidden: Tensor, positions: Tensor, memory: ActionMemory) -> tuple[Tensor, Tensor]:
+        memory = memory.expand(hidden.shape[0])
+        x = self.lang_norm(self.dropout(F.relu(self.lang_in(hidden.to(self.lang_in.weight.dtype)))))
+        x = x + sinusoidal_positions(positions, self.width).to(x.dtype)
+        for layer, k, v in zip(self.layers, memory.keys, memory.values):
+            x = layer(x, k, v, memory.mask)
+        out = hidden + self.residual(x).to(hidden.dtype)
+        return out, x

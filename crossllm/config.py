@@ -1,0 +1,308 @@
+"""Typed, nested configuration: dataclasses loaded from YAML, overridden by ``key=value``.
+
+Unknown keys and wrong types are rejected with the list of valid keys, so a typo in a
+YAML file fails at start-up instead of silently training the wrong thing.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional
+
+import yaml
+
+from .errors import ConfigError
+
+NICO_REST_POSE = [0.0, -20.0, 0.0, -100.0, 0.0, 0.0, 20.0, 0.0, 100.0, 0.0]
+SIGNALS = ("translate", "describe", "execute", "repeat_action", "repeat_language")
+
+
+@dataclass
+class CMTConfig:
+    """PTAE's crossmodal transformer (defaults as in PTAE/CrossT5)."""
+
+    width: Optional[int] = None  # None: the LLM's hidden size
+    layers: int = 1
+    heads: int = 4
+    ff: int = 1024
+    dropout: float = 0.25
+    residual_init: str = "zero"  # "zero": a fresh model is the unsplit LLM; "random": the paper's
+    max_positions: int = 4096
+
+    def validate(self) -> None:
+        _check(self.layers >= 1, "cmt.layers must be >= 1")
+        _check(self.heads >= 1, "cmt.heads must be >= 1")
+        _check(self.ff >= 1, "cmt.ff must be >= 1")
+        _check(0.0 <= self.dropout < 1.0, f"cmt.dropout must be in [0, 1), got {self.dropout}")
+        _check(self.residual_init in ("zero", "random"),
+               f"cmt.residual_init must be 'zero' or 'random', got {self.residual_init!r}")
+        if self.width is not None:
+            _check(self.width >= 1 and self.width % self.heads == 0,
+                   f"cmt.width ({self.width}) must be a positive multiple of cmt.heads ({self.heads})")
+
+
+@dataclass
+class ActionConfig:
+    """PTAE's LSTM action encoder/decoder; NICO: 30 visual + 10 joint values per step."""
+
+    vision_dim: int = 30
+    joint_dim: int = 10
+    hidden: int = 256
+    encoder_layers: int = 2
+    decoder_layers: int = 2
+    max_steps: int = 85
+    rest_pose: list[float] = field(default_factory=lambda: list(NICO_REST_POSE))
+    rest_steps: int = 50  # length of the "at rest" action input used when no action is given
+
+    def validate(self) -> None:
+        _check(self.vision_dim >= 0 and self.joint_dim >= 1, "action.vision_dim >= 0 and action.joint_dim >= 1")
+        _check(self.hidden >= 1 and self.encoder_layers >= 1 and self.decoder_layers >= 1,
+               "action.hidden, action.encoder_layers and action.decoder_layers must be >= 1")
+        _check(len(self.rest_pose) == self.joint_dim,
+               f"action.rest_pose has {len(self.rest_pose)} values, action.joint_dim is {self.joint_dim}")
+        _check(2 <= self.rest_steps <= self.max_steps, "action.rest_steps must be in [2, action.max_steps]")
+
+
+@dataclass
+class LoRAConfig:
+    rank: int = 8
+    alpha: float = 16.0
+    dropout: float = 0.05
+    target_modules: Optional[list[str]] = None  # None: the family's default
+    soft_prompts: int = 4  # early fusion: action vectors placed before the language input
+
+    def validate(self) -> None:
+        _check(self.rank >= 1 and self.alpha > 0 and 0 <= self.dropout < 1 and self.soft_prompts >= 1,
+               "lora: rank >= 1, alpha > 0, 0 <= dropout < 1, soft_prompts >= 1")
+
+
+METHODS = ("cmt", "lora-early-fusion", "cmt-lora")
+
+
+@dataclass
+class ModelConfig:
+    llm: str = "t5-small"  # hub id, local directory, .gguf file or alias
+    revision: Optional[str] = None
+    split: Optional[int] = None  # None: the family's default
+    dtype: str = "float32"  # dtype of the frozen LLM
+    method: str = "cmt"
+    cmt: CMTConfig = field(default_factory=CMTConfig)
+    action: ActionConfig = field(default_factory=ActionConfig)
+    lora: LoRAConfig = field(default_factory=LoRAConfig)
+
+    def validate(self) -> None:
+        _check(self.dtype in ("float32", "bfloat16", "float16"),
+               f"model.dtype must be float32, bfloat16 or float16, got {self.dtype!r}")
+        _check(self.method in METHODS, f"model.method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.split is not None:
+            _check(isinstance(self.split, int) and self.split >= 1, f"model.split must be >= 1, got {self.split}")
+        self.cmt.validate()
+        self.action.validate()
+        self.lora.validate()
+
+
+@dataclass
+class DataConfig:
+    source: Optional[str] = None  # directory, "synthetic", or None (CROSSLLM_DATA / cache)
+    split_scheme: str = "published"  # or "compositional"
+    normalization: str = "train"  # statistics from "train" or "train+test" (the paper, leaks test data)
+    replace_hyphens: bool = True  # "slide-to-left" -> "slide to left" (the original did this for T5)
+    max_language_tokens: int = 64  # longer inputs are truncated with a warning
+    synthetic_seed: int = 0
+
+    def validate(self) -> None:
+        _check(self.split_scheme in ("published", "compositional"),
+               f"data.split_scheme must be 'published' or 'compositional', got {self.split_scheme!r}")
+        _check(self.normalization in ("train", "train+test"),
+               f"data.normalization must be 'train' or 'train+test', got {self.normalization!r}")
+        _check(self.max_language_tokens >= 4, "data.max_language_tokens must be >= 4")
+
+
+SIGNAL_PRESETS = {
+    # the paper: 3/4 translate; the rest 1/3 describe, 1/3 execute, 1/6 each repeat
+    "paper": {"translate": 0.75, "describe": 1 / 12, "execute": 1 / 12,
+              "repeat_action": 1 / 24, "repeat_language": 1 / 24},
+    # what the released code draws
+    "original-code": {"translate": 0.1, "describe": 0.3, "execute": 0.3,
+                      "repeat_action": 0.15, "repeat_language": 0.15},
+}
+
+
+@dataclass
+class TaskConfig:
+    name: str = "nico"
+    signals: Optional[dict[str, float]] = None  # None: the preset's probabilities
+    preset: str = "paper"
+    translate_prefix: Optional[str] = None  # None: the family default ("translate English to German: " for T5)
+
+    def probabilities(self) -> dict[str, float]:
+        probs = dict(self.signals) if self.signals is not None else dict(SIGNAL_PRESETS[self.preset])
+        return {k: float(v) for k, v in probs.items() if float(v) > 0}
+
+    def validate(self) -> None:
+        _check(self.preset in SIGNAL_PRESETS,
+               f"task.preset must be one of {', '.join(SIGNAL_PRESETS)}, got {self.preset!r}")
+        if self.signals is not None:
+            unknown = sorted(set(self.signals) - set(SIGNALS))
+            _check(not unknown, f"task.signals: unknown signal(s) {unknown}; valid: {', '.join(SIGNALS)}")
+            _check(all(float(v) >= 0 for v in self.signals.values()), "task.signals: probabilities must be >= 0")
+            total = sum(float(v) for v in self.signals.values())
+            _check(math.isclose(total, 1.0, abs_tol=1e-6),
+                   f"task.signals: probabilities must sum to 1, they sum to {total:.6g}")
+
+
+@dataclass
+class TrainConfig:
+    epochs: float = 1.0  # one epoch = one pass over the training samples (the paper's unit)
+    max_steps: Optional[int] = None  # overrides epochs when set
+    batch_size: int = 16
+    lr: float = 1e-4
+    weight_decay: float = 0.0
+    warmup_steps: int = 0
+    schedule: str = "constant"  # constant | cosine | linear
+    loss: str = "mixed"  # mixed | decoder | h_vector
+    alpha: float = 1.0  # weight of the language loss
+    beta: float = 1.0  # weight of the action loss
+    eval_every: float = 0.0  # in epochs; 0: only at the end
+    save_every: float = 0.0  # in epochs; 0: only at the end
+    keep_last: int = 3
+    seed: int = 0
+    cache_lower: bool = True  # cache the frozen stack below the split across epochs
+    cache_dir: Optional[str] = None  # optional on-disk cache of the lower stack
+    grad_clip: float = 1.0
+    log_every: int = 10
+    device: str = "auto"
+    mixed_precision: str = "no"  # no | bf16 | fp16 (accelerate)
+    gradient_checkpointing: bool = False
+    compile: bool = False
+
+    def validate(self) -> None:
+        _check(self.epochs > 0, f"train.epochs must be > 0, got {self.epochs}")
+        _check(self.max_steps is None or self.max_steps >= 1, "train.max_steps must be >= 1")
+        _check(self.batch_size >= 1, f"train.batch_size must be >= 1, got {self.batch_size}")
+        _check(self.lr > 0, f"train.lr must be > 0, got {self.lr}")
+        _check(self.weight_decay >= 0, "train.weight_decay must be >= 0")
+        _check(self.schedule in ("constant", "cosine", "linear"),
+               f"train.schedule must be constant, cosine or linear, got {self.schedule!r}")
+        _check(self.loss in ("mixed", "decoder", "h_vector"),
+               f"train.loss must be mixed, decoder or h_vector, got {self.loss!r}")
+        _check(self.alpha >= 0 and self.beta >= 0, "train.alpha and train.beta must be >= 0")
+        _check(self.keep_last >= 1, "train.keep_last must be >= 1")
+        _check(self.mixed_precision in ("no", "bf16", "fp16"), "train.mixed_precision must be no, bf16 or fp16")
+
+
+@dataclass
+class RunConfig:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    task: TaskConfig = field(default_factory=TaskConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    out: str = "runs/default"
+
+    def validate(self) -> "RunConfig":
+        self.model.validate()
+        self.data.validate()
+        self.task.validate()
+        self.train.validate()
+        return self
+
+
+def _check(ok: bool, message: str) -> None:
+    if not ok:
+        raise ConfigError(message)
+
+
+# --------------------------------------------------------------------------- parsing
+
+def from_dict(cls: type, data: dict[str, Any], where: str = "") -> Any:
+    """Build dataclass ``cls`` from a dict, rejecting unknown keys and wrong types."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where or 'config'}: expected a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"{where or 'config'}: unknown key(s) {unknown}; valid keys: {', '.join(fields)}")
+    kwargs = {name: _coerce(hints[name], value, f"{where}.{name}".lstrip(".")) for name, value in data.items()}
+    return cls(**kwargs)
+
+
+def _coerce(tp: Any, value: Any, where: str) -> Any:
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _coerce(inner[0], value, where)
+    if dataclasses.is_dataclass(tp):
+        return from_dict(tp, value, where)
+    if origin is list:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: expected a list, got {value!r}")
+        return [_coerce(args[0], v, f"{where}[{i}]") for i, v in enumerate(value)]
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a mapping, got {value!r}")
+        return {str(k): _coerce(args[1], v, f"{where}.{k}") for k, v in value.items()}
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(f"{where}: expected true/false, got {value!r}")
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: expected a number, got {value!r}")
+        if not math.isfinite(float(value)):
+            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {value!r}")
+        return value
+    return value
+
+
+def to_dict(obj: Any) -> dict[str, Any]:
+    return dataclasses.asdict(obj)
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Apply ``a.b.c=value`` strings (values parsed as YAML) to a nested dict."""
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"override {item!r} is not of the form key=value (e.g. train.lr=1e-4)")
+        key, raw = item.split("=", 1)
+        value = yaml.safe_load(raw) if raw != "" else None
+        node = data
+        parts = key.strip().split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"override {item!r}: {part!r} is not a section")
+        node[parts[-1]] = value
+    return data
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> RunConfig:
+    """Load a YAML run config (or the defaults), apply overrides, validate."""
+    data: dict[str, Any] = {}
+    if path is not None:
+        p = Path(path)
+        if not p.is_file():
+            raise ConfigError(f"config file {str(p)!r} does not exist")
+        try:
+            data = yaml.safe_load(p.read_text()) or {}
+        except yaml.YAMLError as e:
+            raise ConfigError(f"config file {str(p)!r} is not valid YAML: {e}") from None
+    data = apply_overrides(data, overrides or [])
+    return from_dict(RunConfig, data).validate()
