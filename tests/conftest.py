@@ -1,0 +1,53 @@
+"""Shared fixtures: offline mode, tiny models built once per session, the CLANT path."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+os.environ.setdefault("HF_HUB_DISABLE_PROGRESS_BARS", "1")
+os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
+
+import pytest  # noqa: E402
+import torch  # noqa: E402
+import transformers  # noqa: E402
+
+transformers.logging.set_verbosity_error()
+transformers.utils.logging.disable_progress_bar()
+torch.set_num_threads(min(2, torch.get_num_threads()))
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def clant_root() -> Path | None:
+    env = os.environ.get("CROSSLLM_DATA")
+    candidates = [Path(env)] if env else []
+    candidates.append(REPO.parent / "shared" / "CLANT")
+    for c in candidates:
+        if (c / "actionstcnoexc.txt").is_file():
+            return c
+    return None
+
+
+@pytest.fixture(scope="session")
+def clant_path() -> Path:
+    root = clant_root()
+    if root is None:
+        pytest.skip("real CLANT data set not found (set CROSSLLM_DATA)")
+    return root
+
+
+@pytest.fixture(scope="session")
+def tiny_dir(tmp_path_factory):
+    """``tiny_dir(family) -> Path`` of a tiny random model saved like a hub download."""
+    from crossllm.testing import build_tiny_llm
+
+    cache: dict[str, Path] = {}
+
+    def get(family: str) -> Path:
+        if family not in cache:
+            cache[family] = build_tiny_llm(family, tmp_path_factory.mktemp(f"tiny-{family}"))
+        return cache[family]
+
+    return get
