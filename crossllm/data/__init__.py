@@ -1,0 +1,34 @@
+"""Data layer: CLANT loading and validation, synthetic data, splits, scaling."""
+
+from .clant import load_clant, write_clant_layout
+from .errors import DataError
+from .fetch import DEFAULT_URL, default_cache_dir, fetch_clant
+from .normalize import MinMaxNormalizer, fit_normalizers
+from .resolve import load_dataset, resolve_data_root
+from .splits import DEFAULT_HOLDOUT, SPLIT_SCHEMES, compositional_split
+from .synthetic import ACTION_LENGTHS, ACTIONS, COLOURS, REST_POSE, make_synthetic
+from .types import POSITIONS, ActionDataset, ActionSample
+
+__all__ = [
+    "ACTIONS",
+    "ACTION_LENGTHS",
+    "COLOURS",
+    "DEFAULT_HOLDOUT",
+    "DEFAULT_URL",
+    "POSITIONS",
+    "REST_POSE",
+    "SPLIT_SCHEMES",
+    "ActionDataset",
+    "ActionSample",
+    "DataError",
+    "MinMaxNormalizer",
+    "compositional_split",
+    "default_cache_dir",
+    "fetch_clant",
+    "fit_normalizers",
+    "load_clant",
+    "load_dataset",
+    "make_synthetic",
+    "resolve_data_root",
+    "write_clant_layout",
+]
