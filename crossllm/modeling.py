@@ -109,6 +109,10 @@ class CrossModel(nn.Module):
         return self.cmt.residual.weight.device
 
     @property
+    def config_model_type(self) -> str:
+        return self.llm.config.model_type
+
+    @property
     def is_encoder_decoder(self) -> bool:
         return self.adapter.is_encoder_decoder
 

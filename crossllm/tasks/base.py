@@ -1,0 +1,114 @@
+"""The task contract: data -> batches tagged with a mode signal, and the loss for each.
+
+A task plugin is one class registered with ``@register_task("name")``. It receives the
+run config and data set, and implements :meth:`Task.batch` (which builds a
+:class:`SignalBatch` for a signal from a list of sample indices). The shared
+:meth:`Task.loss` covers the usual case: language cross-entropy through the frozen upper
+stack or an MSE on the hidden states (the "h-vector"), plus a masked joint MSE.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from ..action import ActionBatch
+from ..registry import Registry
+from ..text import IGNORE
+
+TASKS: Registry[type["Task"]] = Registry(
+    "task", "To add one, subclass crossllm.tasks.Task and decorate it with @register_task('<name>').")
+
+
+def register_task(name: str):
+    def deco(cls):
+        cls.name = name
+        return TASKS.register(name)(cls)
+
+    return deco
+
+
+@dataclass
+class SignalBatch:
+    """Everything one training/evaluation step needs for one mode signal."""
+
+    signal: str
+    prompts: list[str]
+    targets: list[str] | None  # language targets (None: no decoder loss, e.g. h-vector translate)
+    action: ActionBatch
+    action_target: Tensor  # (B, T-1, J), normalised
+    language_loss: str  # "ce" | "mse" (vs. its own frozen states) | "mse_text" (vs. hidden_targets') | "none"
+    indices: list[int] = field(default_factory=list)
+    references: list[str] | None = None  # e.g. reference translations, for evaluation only
+    hidden_targets: list[str] | None = None  # "mse_text": texts whose frozen states are the target
+
+    @property
+    def action_mask(self) -> Tensor:
+        return self.action.mask[:, 1:]
+
+
+class Task(ABC):
+    name: ClassVar[str]
+    signals: ClassVar[tuple[str, ...]]
+
+    def __init__(self, run_config, dataset, model):
+        self.cfg = run_config
+        self.dataset = dataset
+        self.model = model
+
+    def samples(self, split: str) -> list:
+        return self.dataset.split(split)
+
+    @abstractmethod
+    def batch(self, signal: str, split: str, indices: list[int], rng: torch.Generator) -> SignalBatch: ...
+
+    def loss(self, batch: SignalBatch, lower_fn=None, forward=None) -> tuple[Tensor, dict[str, float]]:
+        """``alpha·L_lang + beta·L_act``; ``lower_fn(text)`` supplies (cached) lower states and
+        ``forward`` the (possibly DDP-wrapped) model call."""
+        model, tc = self.model, self.cfg.train
+        text = model.tokenize(batch.prompts, batch.targets, max_len=self.cfg.data.max_language_tokens)
+        lower = lower_fn(text) if lower_fn is not None else None
+        forward = forward or model
+        out = forward(text, batch.action.to(model.device), lower=lower, logits=batch.language_loss == "ce")
+        if batch.language_loss == "ce":
+            l_lang = language_ce(out.logits, text.labels, model.is_encoder_decoder)
+        elif batch.language_loss == "mse":
+            m = text.attention_mask.unsqueeze(-1).to(out.hidden.dtype)
+            diff = (out.hidden - out.lower.detach()) ** 2 * m
+            l_lang = diff.sum() / (m.sum() * out.hidden.shape[-1]).clamp(min=1)
+        elif batch.language_loss == "mse_text":
+            l_lang = self._hidden_text_mse(out.hidden, text.attention_mask, batch.hidden_targets, lower_fn)
+        else:
+            l_lang = out.hidden.new_zeros(())
+        l_act = masked_mse(out.joints, batch.action_target.to(out.joints.device), batch.action_mask.to(out.joints.device))
+        total = tc.alpha * l_lang + tc.beta * l_act
+        return total, {"loss": float(total.detach()), "language": float(l_lang.detach()),
+                       "action": float(l_act.detach())}
+
+    def _hidden_text_mse(self, hidden: Tensor, mask: Tensor, texts: list[str], lower_fn) -> Tensor:
+        """The paper's h-vector ablation: match the frozen states of another text (zero-padded
+        to a common length, compared where the target is valid), as the released code did."""
+        model = self.model
+        tt = model.tokenize(texts, max_len=self.cfg.data.max_language_tokens)
+        target = lower_fn(tt) if lower_fn is not None else model.lower(tt.input_ids, tt.attention_mask)
+        n = max(hidden.shape[1], target.shape[1])
+        pad = lambda x: F.pad(x, (0, 0, 0, n - x.shape[1]))  # noqa: E731
+        h = pad(hidden * mask.unsqueeze(-1).to(hidden.dtype))
+        m = F.pad(tt.attention_mask, (0, n - tt.attention_mask.shape[1])).unsqueeze(-1).to(h.dtype)
+        return ((h - pad(target)) ** 2 * m).sum() / (m.sum() * h.shape[-1]).clamp(min=1)
+
+
+def language_ce(logits: Tensor, labels: Tensor, encoder_decoder: bool) -> Tensor:
+    """Mean cross-entropy over labelled tokens only (padding is IGNORE, never counted)."""
+    if not encoder_decoder:  # causal LM: position t predicts token t+1
+        logits, labels = logits[:, :-1], labels[:, 1:]
+    return F.cross_entropy(logits.reshape(-1, logits.shape[-1]).float(), labels.reshape(-1), ignore_index=IGNORE)
+
+
+def masked_mse(pred: Tensor, target: Tensor, mask: Tensor) -> Tensor:
+    m = mask.unsqueeze(-1).to(pred.dtype)
+    return ((pred - target) ** 2 * m).sum() / (m.sum() * pred.shape[-1]).clamp(min=1)

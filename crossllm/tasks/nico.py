@@ -1,0 +1,54 @@
+"""``nico``: the PTAE mode signals on CLANT-structured data (paper section 3.3).
+
+| signal          | language input                  | action input          | language target | action target            |
+|-----------------|---------------------------------|-----------------------|-----------------|--------------------------|
+| translate       | prefix + English sentence       | initial joints, 0 vis | (h-vector)      | initial joints repeated  |
+| describe        | "describe:"                     | full sequence         | description     | final joints repeated    |
+| execute         | "execute: " + description       | first step repeated   | "" (EOS only)   | full joint sequence      |
+| repeat_action   | "repeat action:"                | full sequence         | ""              | full joint sequence      |
+| repeat_language | "repeat language: " + descr.    | first step repeated   | description     | initial joints repeated  |
+
+One of the 4 description variants (synonyms) is drawn per use.
+"""
+from __future__ import annotations
+
+import torch
+
+from .base import SignalBatch, Task, register_task
+from .signals import SIGNAL_PROMPTS, signal_action, translate_prompt
+
+# h-vector loss: the frozen states of a prompt that makes the LLM say the target (T5 echoes)
+ECHO_PROMPTS = {"t5": "translate English to English: {text}", "mt5": "translate English to English: {text}"}
+
+
+@register_task("nico")
+class NicoTask(Task):
+    signals = ("translate", "describe", "execute", "repeat_action", "repeat_language")
+
+    def description(self, sample, rng: torch.Generator | None, variant: int | None = None) -> str:
+        if variant is None:
+            variant = int(torch.randint(len(sample.descriptions), (1,), generator=rng)) if rng is not None else 0
+        text = sample.descriptions[variant]
+        return text.replace("-", " ") if self.cfg.data.replace_hyphens else text
+
+    def batch(self, signal: str, split: str, indices: list[int], rng: torch.Generator | None,
+              variant: int | None = None) -> SignalBatch:
+        if signal not in self.signals:
+            raise ValueError(f"unknown signal {signal!r}; valid: {', '.join(self.signals)}")
+        samples = [self.samples(split)[i] for i in indices]
+        action, target = signal_action(self.model, signal, samples)
+        if signal == "translate":
+            prompts = [translate_prompt(self.model, self.cfg.task, s.sentence) for s in samples]
+            decoder = self.cfg.train.loss == "decoder"
+            refs = [s.translation for s in samples]
+            return SignalBatch(signal, prompts, refs if decoder else None, action, target,
+                               "ce" if decoder else "mse", indices, refs)
+        descriptions = [self.description(s, rng, variant) for s in samples]
+        template = SIGNAL_PROMPTS[signal]
+        prompts = [template.format(description=d) for d in descriptions]
+        targets = descriptions if signal in ("describe", "repeat_language") else ["" for _ in samples]
+        if self.cfg.train.loss == "h_vector":
+            echo = ECHO_PROMPTS.get(self.model.config_model_type, "{text}")
+            return SignalBatch(signal, prompts, None, action, target, "mse_text", indices, targets,
+                               [echo.format(text=t) for t in targets])
+        return SignalBatch(signal, prompts, targets, action, target, "ce", indices, targets)

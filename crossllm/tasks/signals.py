@@ -1,0 +1,79 @@
+"""Building the inputs and targets of each PTAE mode signal (paper section 3.3)."""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from ..action import ActionBatch
+from ..action_io import pad_sequences
+
+# Per-family default for the translate prompt; "{sentence}" is replaced.
+TRANSLATE_PROMPTS = {
+    "t5": "translate English to German: {sentence}",
+    "mt5": "translate English to German: {sentence}",
+}
+DEFAULT_TRANSLATE_PROMPT = "Translate English to German: {sentence}\nGerman:"
+
+SIGNAL_PROMPTS = {
+    "describe": "describe:",
+    "execute": "execute: {description}",
+    "repeat_action": "repeat action:",
+    "repeat_language": "repeat language: {description}",
+}
+
+
+def translate_prompt(model, task_cfg, sentence: str) -> str:
+    template = task_cfg.translate_prefix
+    if template is None:
+        template = TRANSLATE_PROMPTS.get(model.config_model_type, DEFAULT_TRANSLATE_PROMPT)
+    elif "{sentence}" not in template:
+        template = template + "{sentence}"
+    return template.format(sentence=sentence)
+
+
+def _normalised(model, samples) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    n = model.normalizers
+    return ([n.joints.transform(s.joints.astype(np.float32)) for s in samples],
+            [n.vision.transform(s.vision.astype(np.float32)) for s in samples])
+
+
+def _repeat(rows: Sequence[np.ndarray], frame: int) -> list[np.ndarray]:
+    return [np.repeat(r[frame:frame + 1] if frame >= 0 else r[-1:], len(r), axis=0) for r in rows]
+
+
+def _batch(enc_j, enc_v, dec_v, first: list[np.ndarray], target: list[np.ndarray]) -> tuple[ActionBatch, Tensor]:
+    j, lengths = pad_sequences(enc_j)
+    v, _ = pad_sequences(enc_v)
+    dv, _ = pad_sequences(dec_v)
+    t, _ = pad_sequences(target)
+    first_t = torch.as_tensor(np.stack(first), dtype=torch.float32)
+    return ActionBatch(torch.cat([v, j], -1), lengths, dv, first_t), t[:, 1:]
+
+
+def rest_action_for(model, samples) -> tuple[ActionBatch, Tensor]:
+    """translate: initial joints repeated, zero vision; target: initial joints at every step."""
+    joints, vision = _normalised(model, samples)
+    rest = _repeat(joints, 0)
+    zeros = [np.zeros_like(v) for v in vision]
+    return _batch(rest, zeros, zeros, [r[0] for r in rest], rest)
+
+
+def signal_action(model, signal: str, samples) -> tuple[ActionBatch, Tensor]:
+    """The action input, the decoder's vision stream, its first joints and the joint target."""
+    joints, vision = _normalised(model, samples)
+    if signal == "translate":
+        return rest_action_for(model, samples)
+    first_j, first_v = _repeat(joints, 0), _repeat(vision, 0)
+    if signal == "describe":  # sees the whole action; target: the final configuration held
+        last_j, last_v = _repeat(joints, -1), _repeat(vision, -1)
+        return _batch(joints, vision, last_v, [r[-1] for r in joints], last_j)
+    if signal == "execute":  # sees only the first step; target: the whole trajectory
+        return _batch(first_j, first_v, vision, [r[0] for r in joints], joints)
+    if signal == "repeat_action":  # sees the whole action; target: the whole trajectory
+        return _batch(joints, vision, vision, [r[0] for r in joints], joints)
+    if signal == "repeat_language":  # sees the first step; target: initial joints held
+        return _batch(first_j, first_v, first_v, [r[0] for r in joints], first_j)
+    raise ValueError(f"unknown signal {signal!r}")

@@ -1,0 +1,362 @@
+"""One trainer for every task and method, on ``accelerate`` (CPU, one GPU or several).
+
+An "epoch" is one pass over the training samples, as in the paper. Each step draws one
+mode signal from the configured probabilities and a batch of samples from a per-epoch
+permutation; both come from one seeded generator whose state is checkpointed, so a
+resumed run continues exactly where it stopped.
+"""
+from __future__ import annotations
+
+import json
+import math
+import random
+import shutil
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file
+
+from .cache import LowerCache
+from .checkpoint import CONFIG_NAME, read_meta, save_checkpoint, verify
+from .config import RunConfig, to_dict
+from .errors import CheckpointError, CrossLLMError
+
+STATE_TENSORS = "training_state.safetensors"
+
+
+class TrainingError(CrossLLMError, RuntimeError):
+    pass
+
+
+@dataclass
+class TrainResult:
+    out: Path
+    step: int
+    epoch: float
+    history: list[dict] = field(default_factory=list)
+    final_checkpoint: Path | None = None
+    wall_time: float = 0.0
+
+
+def build(cfg: RunConfig, dataset=None, model=None):
+    """Data set, CrossModel (with normalisers fitted on the data) and task for a run config."""
+    from .action_io import Normalizers
+    from .data import fit_normalizers, load_dataset
+    from .modeling import CrossModel
+    from .tasks import TASKS
+
+    if dataset is None:
+        dataset = load_dataset(cfg.data.source, split_scheme=cfg.data.split_scheme, seed=cfg.data.synthetic_seed)
+    if model is None:
+        norms = Normalizers.from_fitted(fit_normalizers(dataset, cfg.data.normalization), cfg.data.normalization)
+        m = to_dict(cfg.model)
+        llm, split = m.pop("llm"), m.pop("split")
+        model = CrossModel.from_pretrained(llm, split=split, normalizers=norms, **m)
+    task = TASKS.get(cfg.task.name)(cfg, dataset, model)
+    return dataset, model, task
+
+
+def _lr_factor(cfg, step: int, total: int) -> float:
+    if cfg.warmup_steps and step < cfg.warmup_steps:
+        return (step + 1) / cfg.warmup_steps
+    if cfg.schedule == "constant":
+        return 1.0
+    progress = (step - cfg.warmup_steps) / max(1, total - cfg.warmup_steps)
+    if cfg.schedule == "linear":
+        return max(0.0, 1.0 - progress)
+    return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+
+
+class Trainer:
+    def __init__(self, cfg: RunConfig, dataset=None, model=None, progress: bool = True):
+        from accelerate import Accelerator
+
+        self.cfg = cfg
+        tc = cfg.train
+        self.accelerator = Accelerator(cpu=tc.device == "cpu", mixed_precision=tc.mixed_precision)
+        torch.manual_seed(tc.seed)
+        random.seed(tc.seed)
+        np.random.seed(tc.seed)
+        self.dataset, self.model, self.task = build(cfg, dataset, model)
+        self.model.to(self.accelerator.device)
+        if tc.gradient_checkpointing and hasattr(self.model.llm, "gradient_checkpointing_enable"):
+            self.model.llm.gradient_checkpointing_enable()
+        self.out = Path(cfg.out)
+        self.progress = progress
+        self.probs = cfg.task.probabilities()
+        unknown = sorted(set(self.probs) - set(self.task.signals))
+        if unknown:
+            raise TrainingError(f"task {cfg.task.name!r} has no signal(s) {unknown}; valid: {', '.join(self.task.signals)}")
+        self.signals = list(self.probs)
+        self.n_train = len(self.task.samples("train"))
+        self.steps_per_epoch = max(1, math.ceil(self.n_train / tc.batch_size))
+        self.total_steps = tc.max_steps or max(1, math.ceil(tc.epochs * self.steps_per_epoch))
+        params = [p for p in self.model.parameters() if p.requires_grad]
+        self.optimizer = torch.optim.AdamW(params, lr=tc.lr, weight_decay=tc.weight_decay)
+        self.forward, self.optimizer = self.accelerator.prepare(self.model, self.optimizer)
+        self.cache = LowerCache(self.model, tc.cache_dir) if tc.cache_lower else None
+        self.gen = torch.Generator().manual_seed(tc.seed)
+        self.perm = torch.randperm(self.n_train, generator=self.gen)
+        self.pos = 0
+        self.step = 0
+        self.history: list[dict] = []
+
+    # ---------------------------------------------------------------- sampling
+    def _next_batch(self) -> tuple[str, list[int]]:
+        p = torch.tensor([self.probs[s] for s in self.signals])
+        signal = self.signals[int(torch.multinomial(p, 1, generator=self.gen))]
+        b = self.cfg.train.batch_size
+        if self.pos + b > self.n_train:
+            self.perm = torch.randperm(self.n_train, generator=self.gen)
+            self.pos = 0
+        idx = self.perm[self.pos:self.pos + b].tolist()
+        self.pos += b
+        world, rank = self.accelerator.num_processes, self.accelerator.process_index
+        return signal, idx[rank::world]
+
+    @property
+    def epoch(self) -> float:
+        return self.step * self.cfg.train.batch_size / self.n_train
+
+    def _every(self, epochs: float) -> int:
+        return max(1, round(epochs * self.steps_per_epoch)) if epochs > 0 else self.total_steps
+
+    # ---------------------------------------------------------------- loop
+    def train_step(self) -> dict:
+        tc = self.cfg.train
+        signal, idx = self._next_batch()
+        for g in self.optimizer.param_groups:
+            g["lr"] = tc.lr * _lr_factor(tc, self.step, self.total_steps)
+        self.model.train()
+        batch = self.task.batch(signal, "train", idx, self.gen)
+        loss, parts = self.task.loss(batch, self.cache, self.forward)
+        if not torch.isfinite(loss):
+            raise TrainingError(
+                f"non-finite loss ({parts}) at step {self.step} for signal {signal!r}, training samples "
+                f"{idx[:16]}{'...' if len(idx) > 16 else ''}; the last checkpoint is untouched. Lower train.lr "
+                f"or check the data.")
+        self.optimizer.zero_grad(set_to_none=True)
+        self.accelerator.backward(loss)
+        if tc.grad_clip > 0:
+            self.accelerator.clip_grad_norm_([p for p in self.model.parameters() if p.requires_grad], tc.grad_clip)
+        self.optimizer.step()
+        self.step += 1
+        return {"step": self.step, "epoch": round(self.epoch, 4), "signal": signal, **parts,
+                "lr": self.optimizer.param_groups[0]["lr"]}
+
+    @torch.no_grad()
+    def evaluate_losses(self, split: str = "test", max_samples: int = 64) -> dict[str, dict[str, float]]:
+        """Mean losses per signal on a fixed subset (first variant, no sampling noise)."""
+        self.model.eval()
+        n = min(max_samples, len(self.task.samples(split)))
+        result = {}
+        for signal in self.signals:
+            sums, count = {}, 0
+            for start in range(0, n, self.cfg.train.batch_size):
+                idx = list(range(start, min(n, start + self.cfg.train.batch_size)))
+                batch = self.task.batch(signal, split, idx, None, variant=0) if self.cfg.task.name == "nico" \
+                    else self.task.batch(signal, split, idx, None)
+                _, parts = self.task.loss(batch, self.cache)
+                for k, v in parts.items():
+                    sums[k] = sums.get(k, 0.0) + v * len(idx)
+                count += len(idx)
+            result[signal] = {k: v / count for k, v in sums.items()}
+        self.model.train()
+        return result
+
+    def fit(self, resume: bool = False) -> TrainResult:
+        tc = self.cfg.train
+        acc = self.accelerator
+        if resume:
+            self.resume()
+        if acc.is_main_process:
+            self.out.mkdir(parents=True, exist_ok=True)
+            (self.out / "config.yaml").write_text(_yaml(to_dict(self.cfg)))
+        log = _Logger(self.out, acc.is_main_process, self.progress, self.total_steps, self.step)
+        save_every, eval_every = self._every(tc.save_every), self._every(tc.eval_every)
+        t0 = time.time()
+        try:
+            while self.step < self.total_steps:
+                rec = self.train_step()
+                rec["time"] = round(time.time() - t0, 3)
+                log.step(rec)
+                self.history.append(rec)
+                if self.step % eval_every == 0 or self.step == self.total_steps:
+                    ev = self.evaluate_losses()
+                    log.event({"step": self.step, "epoch": round(self.epoch, 4), "eval": ev})
+                if self.step % save_every == 0 or self.step == self.total_steps:
+                    self.save()
+        finally:
+            log.close()
+            if self.cache is not None and acc.is_main_process:
+                self.cache.save()
+        final = None
+        if acc.is_main_process:
+            final = self.out / "final"
+            save_checkpoint(self.model, final, extra={"run": to_dict(self.cfg), "step": self.step})
+        acc.wait_for_everyone()
+        return TrainResult(self.out, self.step, self.epoch, self.history, final, time.time() - t0)
+
+    # ---------------------------------------------------------------- checkpoints
+    def checkpoint_dir(self, step: int) -> Path:
+        return self.out / "checkpoints" / f"step-{step:07d}"
+
+    def save(self) -> Path | None:
+        acc = self.accelerator
+        acc.wait_for_everyone()
+        path = self.checkpoint_dir(self.step)
+        if acc.is_main_process:
+            tensors, opt_meta = _optimizer_tensors(self.optimizer)
+            tensors["sampler.perm"] = self.perm
+            tensors["rng.sampler"] = self.gen.get_state()
+            tensors["rng.torch"] = torch.get_rng_state()
+            state = {"step": self.step, "epoch": self.epoch, "pos": self.pos, "optimizer": opt_meta,
+                     "rng_python": _jsonable(random.getstate()), "rng_numpy": _jsonable(np.random.get_state())}
+            save_checkpoint(self.model, path, extra={"run": to_dict(self.cfg), "trainer": state},
+                            extra_tensors=tensors)
+            self._prune()
+        acc.wait_for_everyone()
+        return path
+
+    def _prune(self) -> None:
+        ckpts = sorted((self.out / "checkpoints").glob("step-*"))
+        for old in ckpts[: -self.cfg.train.keep_last]:
+            shutil.rmtree(old, ignore_errors=True)
+
+    def latest_checkpoint(self) -> Path | None:
+        """The newest checkpoint whose files match its manifest (a truncated one is skipped)."""
+        for path in sorted((self.out / "checkpoints").glob("step-*"), reverse=True):
+            try:
+                verify(path)
+                return path
+            except CheckpointError as e:
+                warnings.warn(f"skipping damaged checkpoint: {e}", stacklevel=2)
+        return None
+
+    def resume(self) -> bool:
+        path = self.latest_checkpoint()
+        if path is None:
+            warnings.warn(f"--resume: no valid checkpoint under {self.out / 'checkpoints'}; starting fresh",
+                          stacklevel=2)
+            return False
+        meta = read_meta(path)
+        state = meta["trainer"]
+        weights = load_file(str(path / "model.safetensors"))
+        extra = load_file(str(path / STATE_TENSORS))
+        with torch.no_grad():
+            for k, p in self.model.named_parameters():
+                if k in weights:
+                    p.copy_(weights[k])
+        _load_optimizer(self.optimizer, extra, state["optimizer"])
+        self.perm = extra["sampler.perm"]
+        self.gen.set_state(extra["rng.sampler"])
+        torch.set_rng_state(extra["rng.torch"])
+        random.setstate(_tuplify(state["rng_python"]))
+        np.random.set_state(tuple(_tuplify(state["rng_numpy"])))
+        self.step, self.pos = state["step"], state["pos"]
+        return True
+
+
+def train(cfg: RunConfig, resume: bool = False, progress: bool = True, dataset=None, model=None) -> TrainResult:
+    return Trainer(cfg, dataset=dataset, model=model, progress=progress).fit(resume=resume)
+
+
+# -------------------------------------------------------------------- helpers
+
+def _optimizer_tensors(opt) -> tuple[dict[str, torch.Tensor], dict]:
+    sd = opt.state_dict()
+    tensors = {}
+    for pid, st in sd["state"].items():
+        for name, value in st.items():
+            tensors[f"optim.{pid}.{name}"] = value if torch.is_tensor(value) else torch.tensor(value)
+    return tensors, {"param_groups": sd["param_groups"]}
+
+
+def _load_optimizer(opt, tensors: dict, meta: dict) -> None:
+    state: dict[int, dict] = {}
+    for key, value in tensors.items():
+        if key.startswith("optim."):
+            _, pid, name = key.split(".", 2)
+            state.setdefault(int(pid), {})[name] = value
+    opt.load_state_dict({"state": state, "param_groups": meta["param_groups"]})
+
+
+def _jsonable(obj):
+    if isinstance(obj, np.ndarray):
+        return {"__ndarray__": obj.tolist(), "dtype": str(obj.dtype)}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(x) for x in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def _tuplify(obj):
+    if isinstance(obj, dict) and "__ndarray__" in obj:
+        return np.asarray(obj["__ndarray__"], dtype=obj["dtype"])
+    if isinstance(obj, list):
+        return tuple(_tuplify(x) for x in obj)
+    return obj
+
+
+def _yaml(data: dict) -> str:
+    import yaml
+
+    return yaml.safe_dump(data, sort_keys=False)
+
+
+class _Logger:
+    """JSON-lines metrics, TensorBoard scalars (if installed) and a progress bar."""
+
+    def __init__(self, out: Path, main: bool, progress: bool, total: int, start: int):
+        self.main = main
+        self.ema: dict[str, float] = {}
+        self.file = self.tb = self.bar = None
+        if not main:
+            return
+        self.file = open(out / "metrics.jsonl", "a")
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.tb = SummaryWriter(str(out / "tensorboard"))
+        except ImportError:
+            self.tb = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=total, initial=start, desc="train", dynamic_ncols=True)
+
+    def step(self, rec: dict) -> None:
+        if not self.main:
+            return
+        self.file.write(json.dumps(rec) + "\n")
+        s = rec["signal"]
+        self.ema[s] = rec["loss"] if s not in self.ema else 0.9 * self.ema[s] + 0.1 * rec["loss"]
+        if self.tb is not None:
+            for k in ("loss", "language", "action"):
+                self.tb.add_scalar(f"train/{s}/{k}", rec[k], rec["step"])
+        if self.bar is not None:
+            self.bar.update(1)
+            self.bar.set_postfix({k[:8]: f"{v:.3f}" for k, v in self.ema.items()}, refresh=False)
+
+    def event(self, rec: dict) -> None:
+        if not self.main:
+            return
+        self.file.write(json.dumps(rec) + "\n")
+        self.file.flush()
+        if self.tb is not None:
+            for s, parts in rec["eval"].items():
+                for k, v in parts.items():
+                    self.tb.add_scalar(f"eval/{s}/{k}", v, rec["step"])
+
+    def close(self) -> None:
+        if self.file:
+            self.file.close()
+        if self.tb is not None:
+            self.tb.close()
+        if self.bar is not None:
+            self.bar.close()
