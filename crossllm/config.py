@@ -107,7 +107,7 @@ class ModelConfig:
 
 @dataclass
 class DataConfig:
-    source: Optional[str] = None  # directory, "synthetic", or None (CROSSLLM_DATA / cache)
+    source: Optional[str] = None  # directory, "synthetic", "auto" (CLANT if found, else synthetic), or None (CROSSLLM_DATA / cache)
     split_scheme: str = "published"  # or "compositional"
     normalization: str = "train"  # statistics from "train" or "train+test" (the paper, leaks test data)
     replace_hyphens: bool = True  # "slide-to-left" -> "slide to left" (the original did this for T5)

@@ -50,7 +50,16 @@ def build(cfg: RunConfig, dataset=None, model=None):
     from .tasks import TASKS
 
     if dataset is None:
-        dataset = load_dataset(cfg.data.source, split_scheme=cfg.data.split_scheme, seed=cfg.data.synthetic_seed)
+        source = cfg.data.source
+        if source == "auto":  # CLANT where it can be found, else the synthetic set
+            from .data import DataError, resolve_data_root
+
+            try:
+                source = str(resolve_data_root(None))
+            except DataError:
+                warnings.warn("CLANT not found ($CROSSLLM_DATA, cache): using the synthetic data set", stacklevel=2)
+                source = "synthetic"
+        dataset = load_dataset(source, split_scheme=cfg.data.split_scheme, seed=cfg.data.synthetic_seed)
     if model is None:
         norms = Normalizers.from_fitted(fit_normalizers(dataset, cfg.data.normalization), cfg.data.normalization)
         m = to_dict(cfg.model)

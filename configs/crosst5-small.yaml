@@ -1,0 +1,20 @@
+# The CrossT5 paper's run (Caesar et al. 2024): t5-small split at the encoder/decoder
+# boundary, mixed loss, lr 1e-5, batch 64, 10,000 epochs. Needs the hub (or a cached
+# t5-small) and, realistically, a GPU: ~5 days on 2 CPU cores.
+model:
+  llm: t5-small
+  split: null            # null = the boundary (after the final encoder norm)
+  cmt: {layers: 1, heads: 4, ff: 1024, dropout: 0.25, residual_init: random}
+data:
+  normalization: train+test   # as the paper did; this leaks test data into the scaling
+  replace_hyphens: true
+task: {name: nico, preset: paper}
+train:
+  epochs: 10000
+  batch_size: 64
+  lr: 1.0e-5
+  loss: mixed
+  eval_every: 100
+  save_every: 500
+  keep_last: 3
+out: runs/crosst5-small

@@ -1,0 +1,134 @@
+"""``crossllm`` command line: a thin layer over the Python API (each command a few lines)."""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from .errors import CrossLLMError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="crossllm: give a frozen pretrained LLM robot-action abilities (CrossT5, generalised).")
+data_app = typer.Typer(no_args_is_help=True, help="Data set commands.")
+app.add_typer(data_app, name="data")
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+
+
+def _config_path(name: Optional[str]) -> Optional[Path]:
+    """A path, or the name of a config shipped in configs/ (``quickstart`` -> configs/quickstart.yaml)."""
+    if name is None:
+        return None
+    p = Path(name)
+    if p.is_file():
+        return p
+    shipped = CONFIGS / (name if name.endswith(".yaml") else f"{name}.yaml")
+    return shipped if shipped.is_file() else p
+
+
+@app.command()
+def train(
+    config: Optional[str] = typer.Option(None, "--config", "-c", help="YAML run config (path or name in configs/)."),
+    llm: Optional[str] = typer.Option(None, help="Base LLM: hub id, local dir, .gguf file or 'smollm2-135m-instruct'."),
+    split: Optional[int] = typer.Option(None, help="Split point (encoder block / decoder block index)."),
+    data: Optional[str] = typer.Option(None, help="CLANT directory, 'synthetic', or unset: $CROSSLLM_DATA, then the cache."),
+    epochs: Optional[float] = typer.Option(None, help="Epochs (passes over the training samples)."),
+    max_steps: Optional[int] = typer.Option(None, help="Stop after this many optimiser steps."),
+    batch_size: Optional[int] = typer.Option(None, help="Batch size."),
+    out: Optional[str] = typer.Option(None, help="Output directory (checkpoints, logs)."),
+    resume: bool = typer.Option(False, help="Continue from the newest valid checkpoint in --out."),
+    set_: List[str] = typer.Option([], "--set", help="Override any config key: --set train.lr=1e-4 (repeatable)."),
+    quiet: bool = typer.Option(False, help="No progress bar."),
+):
+    """Train the inserted modules (CMT + action model) of a frozen LLM."""
+    from .config import load_config
+    from .train import train as run
+
+    flags = {"model.llm": llm, "model.split": split, "data.source": data, "train.epochs": epochs,
+             "train.max_steps": max_steps, "train.batch_size": batch_size, "out": out}
+    overrides = [f"{k}={v}" for k, v in flags.items() if v is not None] + list(set_)
+    cfg = load_config(_config_path(config), overrides)
+    result = run(cfg, resume=resume, progress=not quiet)
+    typer.echo(f"trained {result.step} steps ({result.epoch:.2f} epochs) in {result.wall_time:.1f} s; "
+               f"checkpoint: {result.final_checkpoint}")
+
+
+@app.command("eval")
+def evaluate(
+    checkpoint: str = typer.Option(..., help="A checkpoint directory, or a training --out directory (all checkpoints)."),
+    data: Optional[str] = typer.Option(None, help="CLANT directory or 'synthetic' (default: as in training)."),
+    split: str = typer.Option("test", help="test | train | both"),
+    signals: Optional[List[str]] = typer.Option(None, help="Signals to evaluate (default: all)."),
+    robustness: bool = typer.Option(False, help="Also run the 9 command patterns of the paper's Table 3."),
+    patterns: Optional[str] = typer.Option(None, help="Your own robustness pattern file (one pattern a line)."),
+    limit: Optional[int] = typer.Option(None, help="Evaluate at most this many samples per split."),
+    batch_size: int = typer.Option(32, help="Generation batch size."),
+    out: Optional[str] = typer.Option(None, help="Where to write metrics.json, report.md and plots."),
+):
+    """Measure a checkpoint as the CrossT5 paper does; writes metrics.json, report.md and PNG plots."""
+    from .evaluation.runner import evaluate_command
+
+    path = evaluate_command(checkpoint=checkpoint, data=data, split=split, signals=signals, robustness=robustness,
+                            patterns=patterns, limit=limit, batch_size=batch_size, out=out)
+    typer.echo(f"wrote {path}")
+
+
+@app.command()
+def compare(
+    config: str = typer.Option("compare-quick", "--config", "-c", help="Comparison config (path or name in configs/)."),
+    set_: List[str] = typer.Option([], "--set", help="Override a key of the comparison config."),
+    out: Optional[str] = typer.Option(None, help="Output directory."),
+):
+    """Train and evaluate CMT, LoRA + early fusion and CMT + LoRA with equal budgets; write a table."""
+    from .compare import compare_command
+
+    path = compare_command(_config_path(config), overrides=list(set_), out=out)
+    typer.echo(f"wrote {path}")
+
+
+@data_app.command("fetch")
+def data_fetch(cache_dir: Optional[str] = typer.Option(None, help="Cache directory (default: $CROSSLLM_CACHE or ~/.cache/crossllm)."),
+               force: bool = typer.Option(False, help="Download again even if a valid copy is cached.")):
+    """Download CLANT from the public CrossT5 repository into the cache."""
+    from .data import fetch_clant
+
+    typer.echo(f"CLANT is at {fetch_clant(cache_dir=cache_dir, force=force)}")
+
+
+@data_app.command("info")
+def data_info(data: Optional[str] = typer.Option(None, help="CLANT directory or 'synthetic'.")):
+    """Show which data set would be used, and its size."""
+    from .data import load_dataset, resolve_data_root
+
+    ds = load_dataset(data)
+    typer.echo(f"{ds.name}: {len(ds.train)} train / {len(ds.test)} test samples (root: {resolve_data_root(data)})")
+
+
+@app.command()
+def info(llm: str = typer.Argument(..., help="Base LLM or crossllm checkpoint."),
+         split: Optional[int] = typer.Option(None, help="Split point.")):
+    """Load a model and print its split range and parameter counts."""
+    from .modeling import CrossModel
+
+    m = CrossModel.from_pretrained(llm, split=split)
+    lo, hi = m.adapter.split_range
+    typer.echo(f"{m.config_model_type}: split {m.adapter.split} (valid {lo}..{hi}), hidden {m.adapter.hidden_size}, "
+               f"CMT width {m.cmt.width}")
+    for part, counts in m.parameter_report().items():
+        typer.echo(f"  {part:15s} trainable {counts['trainable']:>12,}  frozen {counts['frozen']:>12,}")
+
+
+def main() -> None:
+    os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
+    try:
+        app()
+    except CrossLLMError as e:  # our errors name what is wrong: no traceback
+        typer.secho(f"error: {e}", fg=typer.colors.RED, err=True)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()
