@@ -51,6 +51,9 @@ def train(
              "train.max_steps": max_steps, "train.batch_size": batch_size, "out": out}
     overrides = [f"{k}={v}" for k, v in flags.items() if v is not None] + list(set_)
     cfg = load_config(_config_path(config), overrides)
+    cache = cfg.train.cache_dir
+    typer.echo(f"writing to {Path(cfg.out).expanduser().resolve()}"  # nothing is written outside these
+               + (f" and the cache {Path(cache).expanduser().resolve()}" if cache else ""))
     result = run(cfg, resume=resume, progress=not quiet)
     typer.echo(f"trained {result.step} steps ({result.epoch:.2f} epochs) in {result.wall_time:.1f} s; "
                f"checkpoint: {result.final_checkpoint}")
