@@ -17,6 +17,10 @@ def tiny_cfg(model_dir, out, *extra):
                               "model.action.hidden=32", "model.cmt.ff=64", "task.preset=original-code", *extra])
 
 
+# enough translate steps to pull the h-vector loss down while the other signals train W
+MIX = "task.signals={translate: 0.5, describe: 0.125, execute: 0.125, repeat_action: 0.125, repeat_language: 0.125}"
+
+
 def _lowers_every_signal(cfg, dataset=None):
     """With the paper's random residual init the translate h-vector loss starts high too (a
     zero-init residual starts it at exactly 0, where it can only rise)."""
@@ -32,16 +36,17 @@ def _lowers_every_signal(cfg, dataset=None):
 
 @pytest.mark.parametrize("family", ["t5", "llama"])
 def test_short_run_lowers_every_signal_loss(family, tiny_dir, tmp_path):
-    t = _lowers_every_signal(tiny_cfg(tiny_dir(family), tmp_path / "run", "model.cmt.residual_init=random"))
+    t = _lowers_every_signal(tiny_cfg(tiny_dir(family), tmp_path / "run", "model.cmt.residual_init=random",
+                                          MIX, "train.max_steps=80"))
     lines = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
-    assert sum("signal" in x for x in lines) == 60 and any("eval" in x for x in lines)
+    assert sum("signal" in x for x in lines) == 80 and any("eval" in x for x in lines)
     assert t.cache is not None and t.cache.hits > 0  # the frozen stack was reused
 
 
 @pytest.mark.slow
 def test_short_run_on_real_clant_lowers_every_signal_loss(clant_path, tiny_dir, tmp_path):
     _lowers_every_signal(tiny_cfg(tiny_dir("t5"), tmp_path / "run", f"data.source={clant_path}",
-                                  "model.cmt.residual_init=random"))
+                                  "model.cmt.residual_init=random", MIX, "train.max_steps=80"))
 
 
 def test_same_seed_same_losses(tiny_dir, tmp_path):
@@ -55,7 +60,7 @@ def test_same_seed_same_losses(tiny_dir, tmp_path):
 
 
 def test_checkpoints_load_and_keep_last(tiny_dir, tmp_path):
-    cfg = tiny_cfg(tiny_dir("t5"), tmp_path / "run", "train.max_steps=10", "train.save_every=0.2",
+    cfg = tiny_cfg(tiny_dir("t5"), tmp_path / "run", "train.max_steps=10", "train.save_every=0.03",  # 4 of 135 steps per epoch
                    "train.keep_last=2")
     t = Trainer(cfg, progress=False)
     r = t.fit()
