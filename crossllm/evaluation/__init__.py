@@ -20,6 +20,9 @@ from crossllm.evaluation.kinematics import (
     palm_positions,
     parse_urdf_chains,
 )
+from crossllm.evaluation.common import EvaluationError
+from crossllm.evaluation.robustness import DEFAULT_PATTERNS, load_patterns, render
+from crossllm.evaluation.runner import evaluate, evaluate_command
 from crossllm.evaluation.metrics import (
     bleu2,
     empty_share,
@@ -35,5 +38,7 @@ __all__ = [
     "expected_action", "references_from_clant", "judge_noise_study", "neighbour_check",
     "EMBEDDED_CHAINS", "REST_POSE_DEG", "default_urdf_path", "palm_positions",
     "parse_urdf_chains", "bleu2", "empty_share", "exact_match", "normalize_text", "nrmse",
-    "nrmse_padded_variant",
+    "nrmse_padded_variant", "EvaluationError", "DEFAULT_PATTERNS", "load_patterns", "render",
+    "evaluate", "evaluate_command",
 ]
+

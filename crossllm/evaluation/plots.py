@@ -1,0 +1,106 @@
+"""PNG plots of an evaluation: metric curves over checkpoints, trajectories, robustness bars."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only, never a window (works headless and in CI)
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from crossllm.evaluation.signals_eval import SignalRun  # noqa: E402
+
+# CLANT's joint order (columns 0-4 right arm, 5-9 the same joints of the left arm).
+JOINT_NAMES = ("shoulder_z", "shoulder_y", "arm_x", "elbow_y", "wrist_z")
+
+
+def _language_value(entry: dict) -> tuple[float | None, str]:
+    lang = entry.get("language")
+    if lang is None:
+        return None, ""
+    if lang["target"] == "empty":
+        return 100.0 * lang["empty_share"], "empty outputs %"
+    return 100.0 * lang["sentence_accuracy"], "sentence accuracy %"
+
+
+def plot_curves(checkpoints: list[dict], signals: list[str], splits: list[str], path: Path) -> Path:
+    """Per signal: the language metric (top) and action NRMSE (bottom) over training steps,
+    like the CrossT5 paper's Fig. 6/7; BLEU-2 (sentence mean) is drawn dashed where there is one."""
+    steps = [c["step"] if c["step"] is not None else i for i, c in enumerate(checkpoints)]
+    fig, axes = plt.subplots(2, len(signals), figsize=(3.2 * len(signals), 5.2), squeeze=False)
+    for col, signal in enumerate(signals):
+        top, bottom = axes[0, col], axes[1, col]
+        for split in splits:
+            entries = [c[signal][split] for c in checkpoints]
+            values = [_language_value(e) for e in entries]
+            if values[0][0] is not None:
+                top.plot(steps, [v for v, _ in values], marker="o", label=f"{split} {values[0][1]}")
+            if entries[0].get("language", {}).get("target") == "text":
+                top.plot(steps, [e["language"]["bleu2"]["sentence_mean"] for e in entries], ls="--", marker=".",
+                         label=f"{split} BLEU-2")
+            bottom.plot(steps, [e["action"]["nrmse"] for e in entries], marker="o", label=split)
+        top.set_title(signal)
+        top.set_ylim(-3, 103)
+        top.legend(fontsize=6)
+        bottom.set_xlabel("step")
+        bottom.set_ylabel("NRMSE %")
+        bottom.legend(fontsize=6)
+    # fixed margins: tight_layout measured every label and took most of the plotting time
+    fig.subplots_adjust(left=0.06, right=0.98, top=0.93, bottom=0.1, wspace=0.3, hspace=0.25)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_trajectories(run: SignalRun, path: Path, samples: int = 3) -> Path:
+    """Generated (solid) vs target (dashed) joint angles for the first few samples of a run:
+    one panel per sample and arm, one colour per joint."""
+    n = min(samples, len(run.predicted))
+    fig, axes = plt.subplots(n, 2, figsize=(10, 2.6 * n), squeeze=False)
+    for k in range(n):
+        pred, gold = run.predicted[k], run.target[k]
+        for arm in range(2):
+            ax = axes[k, arm]
+            for j in range(5):
+                col = 5 * arm + j
+                ax.plot(gold[:, col], color=f"C{j}", ls="--", lw=1)
+                ax.plot(pred[:, col], color=f"C{j}", lw=1.3, label=JOINT_NAMES[j])
+            ax.set_title(f"sample #{run.indices[k]}, {'right' if arm == 0 else 'left'} arm", fontsize=8)
+            ax.set_ylabel("degrees", fontsize=7)
+            ax.tick_params(labelsize=6)
+    axes[0, 1].legend(fontsize=6, ncol=2, title="solid: generated, dashed: target", title_fontsize=6)
+    axes[-1, 0].set_xlabel("time step", fontsize=7)
+    fig.suptitle(f"{run.signal} ({run.split})", fontsize=9)
+    fig.subplots_adjust(left=0.07, right=0.98, top=1 - 0.5 / (2.6 * n), bottom=0.5 / (2.6 * n),
+                        wspace=0.15, hspace=0.45)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def plot_robustness(result: dict, path: Path, title: str) -> Path:
+    """Judge shares (bars: right action, successful, perfect) and NRMSE (dots, right axis) per pattern."""
+    rows = {"baseline: " + "{verb} {colour}": result["baseline"], **result["patterns"]}
+    labels = [r["example"] for r in rows.values()]
+    x = np.arange(len(rows))
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(rows)), 4.2))
+    have_judge = "successful" in result["baseline"]
+    if have_judge:
+        for k, key in enumerate(("action_ok", "successful", "perfect")):
+            ax.bar(x + (k - 1) * 0.27, [100 * r[key] for r in rows.values()], 0.27, label=f"{key} %")
+        ax.set_ylim(0, 105)
+        ax.set_ylabel("share of samples %")
+    right = ax.twinx()
+    errors = [r["nrmse"] for r in rows.values()]
+    right.plot(x, errors, "ko", label="NRMSE %")
+    right.set_ylabel("NRMSE %")
+    right.set_ylim(0, 1.25 * max(errors) + 1e-9)
+    ax.set_xticks(x, labels, rotation=35, ha="right", fontsize=7)
+    handles = ax.get_legend_handles_labels()[0] + right.get_legend_handles_labels()[0]
+    ax.legend(handles, [h.get_label() for h in handles], fontsize=7, loc="upper right")
+    ax.set_title(title, fontsize=9)
+    fig.subplots_adjust(left=0.08, right=0.92, top=0.92, bottom=0.3)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

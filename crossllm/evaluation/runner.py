@@ -1,0 +1,187 @@
+"""``crossllm eval``: measure one checkpoint, or every checkpoint of a training run.
+
+``evaluate(model, dataset, run_cfg, ...)`` scores an in-memory CrossModel and returns the
+per-checkpoint part of metrics.json; ``evaluate_command`` adds checkpoint discovery, the data
+set named by the checkpoint's run config, and writes metrics.json, report.md, predictions.jsonl
+and the plots. The schema is documented in docs/evaluation.md.
+"""
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from tqdm.auto import tqdm
+
+from crossllm.evaluation.checkpoints import (find_checkpoints, load_weights, run_config_of, same_model,
+                                             training_info)
+from crossllm.evaluation.common import EvaluationError, joint_range, parse_split, select_indices
+from crossllm.evaluation.retention import generate_unsplit_batched, retention_metrics
+from crossllm.evaluation.robustness import evaluate_robustness, load_patterns
+from crossllm.evaluation.signals_eval import SignalRun, make_judge, max_new_tokens_for, run_signal, score_signal
+
+SCHEMA_VERSION = 1
+
+
+@dataclass
+class CheckpointEval:
+    """One checkpoint's scores (the ``checkpoints`` entries of metrics.json) and its raw runs."""
+
+    scores: dict
+    runs: dict[tuple[str, str], SignalRun] = field(default_factory=dict)
+
+
+class Evaluator:
+    """Holds what is the same for every checkpoint of a run: data, task, judge, sample choice
+    and the frozen LLM's own translations (computed once: the LLM never changes)."""
+
+    def __init__(self, model, dataset, run_cfg, splits: list[str], signals: list[str] | None = None,
+                 robustness: bool = False, patterns: list[str] | None = None, limit: int | None = None,
+                 batch_size: int = 32, progress: bool = True):
+        import crossllm.tasks  # noqa: F401  (registers the built-in tasks)
+        from crossllm.tasks import TASKS
+
+        self.dataset, self.cfg = dataset, run_cfg
+        self.task = TASKS.get(run_cfg.task.name)(run_cfg, dataset, model)
+        self.signals = _check_signals(signals, self.task)
+        self.splits = splits
+        self.robustness = robustness
+        self.patterns = patterns if patterns is not None else load_patterns(None)
+        self.batch_size, self.progress = batch_size, progress
+        self.indices = {s: select_indices(len(dataset.split(s)), limit) for s in splits}
+        for s in splits:
+            if not self.indices[s]:
+                raise EvaluationError(f"data set {dataset.name!r} has no {s} samples; choose another --split")
+        self.ranges = {s: joint_range(dataset.split(s)) for s in splits}
+        self.judge, self.judge_note = make_judge(dataset)
+        self.token_cap = 2 * run_cfg.data.max_language_tokens
+        self._unsplit: dict[str, list[str]] = {}
+
+    def evaluate(self, model) -> CheckpointEval:
+        self.task.model = model
+        result = CheckpointEval({})
+        scores = result.scores
+        for signal in self.signals:
+            scores[signal] = {}
+            for split in self.splits:
+                run = run_signal(model, self.task, signal, split, self.indices[split], self.batch_size,
+                                 token_cap=self.token_cap, progress=self.progress)
+                result.runs[(signal, split)] = run
+                scores[signal][split] = score_signal(run, self.task, self.ranges[split], self.judge)
+        scores["translate_retention"] = self._retention(model, result.runs) if "translate" in self.signals else None
+        scores["robustness"] = None
+        if self.robustness:
+            scores["robustness"] = {
+                split: evaluate_robustness(model, self.task, split, self.indices[split], self.patterns,
+                                           self.ranges[split], self.judge, self.batch_size, self.progress)
+                for split in self.splits}
+        return result
+
+    def _retention(self, model, runs) -> dict:
+        out = {}
+        for split in self.splits:
+            run = runs[("translate", split)]
+            if split not in self._unsplit:
+                n_tokens = max_new_tokens_for(model, run.references, self.token_cap)
+                self._unsplit[split] = generate_unsplit_batched(model, run.prompts, n_tokens, self.batch_size,
+                                                                self.progress, f"unsplit LLM/{split}")
+            out[split] = retention_metrics(run.outputs, self._unsplit[split], run.references)
+        return out
+
+    def data_info(self) -> dict:
+        d = self.cfg.data
+        return {"name": self.dataset.name, "root": self.dataset.root, "split_scheme": d.split_scheme,
+                "normalization": d.normalization, "train_samples": len(self.dataset.train),
+                "test_samples": len(self.dataset.test),
+                "splits": {s: {"evaluated": len(self.indices[s]), "joint_range_deg": list(self.ranges[s])}
+                           for s in self.splits},
+                "judge": "KinematicJudge" if self.judge is not None else None,
+                "judge_unavailable": self.judge_note}
+
+
+def _check_signals(signals, task) -> list[str]:
+    if not signals:
+        return list(task.signals)
+    flat = [s.strip() for item in signals for s in str(item).split(",") if s.strip()]
+    unknown = [s for s in flat if s not in task.signals]
+    if unknown:
+        raise EvaluationError(f"unknown signal(s) {unknown} for task {task.name!r}; valid: {', '.join(task.signals)}")
+    return list(dict.fromkeys(flat))
+
+
+def evaluate(model, dataset, run_cfg=None, split: str = "test", signals: list[str] | None = None,
+             robustness: bool = False, patterns: str | Path | list[str] | None = None, limit: int | None = None,
+             batch_size: int = 32, progress: bool = True) -> dict:
+    """Score an in-memory CrossModel: ``{signal: {split: metrics}, "translate_retention": ...,
+    "robustness": ...}`` (the per-checkpoint part of metrics.json)."""
+    from crossllm.config import RunConfig
+
+    run_cfg = run_cfg or RunConfig(model=model.config)
+    pats = patterns if isinstance(patterns, list) else load_patterns(patterns)
+    ev = Evaluator(model, dataset, run_cfg, parse_split(split), signals, robustness, pats, limit, batch_size, progress)
+    return ev.evaluate(model).scores
+
+
+# ----------------------------------------------------------------------------- the command
+
+def load_eval_dataset(run_cfg, data: str | None):
+    """--data, else the training run's data source (with its split scheme and seed)."""
+    from crossllm.data import DataError, load_dataset, resolve_data_root
+
+    source = data if data is not None else run_cfg.data.source
+    if source == "auto":  # as in training: CLANT where it can be found, else the synthetic set
+        try:
+            source = str(resolve_data_root(None))
+        except DataError:
+            warnings.warn("CLANT not found ($CROSSLLM_DATA, cache): using the synthetic data set", stacklevel=2)
+            source = "synthetic"
+    return load_dataset(source, split_scheme=run_cfg.data.split_scheme, seed=run_cfg.data.synthetic_seed)
+
+
+def evaluate_command(checkpoint, data=None, split="test", signals=None, robustness=False, patterns=None,
+                     limit=None, batch_size=32, out=None, progress: bool = True) -> Path:
+    """Evaluate a checkpoint (or each checkpoint of a training directory); returns the output directory."""
+    from crossllm.checkpoint import read_meta
+    from crossllm.evaluation.outputs import write_outputs
+    from crossllm.modeling import CrossModel
+
+    t0 = time.time()
+    splits = parse_split(split)
+    pats = load_patterns(patterns)
+    paths, run_dir = find_checkpoints(checkpoint)
+    metas = [read_meta(p) for p in paths]
+    run_cfg = run_config_of(metas[-1])
+    import crossllm.tasks  # noqa: F401  (registers the built-in tasks)
+    from crossllm.tasks import TASKS
+
+    _check_signals(signals, TASKS.get(run_cfg.task.name))  # fail before loading the LLM
+    dataset = load_eval_dataset(run_cfg, data)
+    model = CrossModel.from_pretrained(str(paths[0])).eval()
+    ev = Evaluator(model, dataset, run_cfg, splits, signals, robustness, pats, limit, batch_size, progress)
+    curve, final, loaded = [], None, metas[0]
+    for i, (path, meta) in enumerate(zip(paths, metas)):
+        if progress and len(paths) > 1:
+            tqdm.write(f"checkpoint {i + 1}/{len(paths)}: {path}")
+        if i > 0:
+            if same_model(loaded, meta, model):  # same run: swap the trainable weights only
+                load_weights(model, path)
+            else:
+                model = CrossModel.from_pretrained(str(path)).eval()
+            loaded = meta
+        final = ev.evaluate(model)
+        info = training_info(meta, run_config_of(meta), dataset, run_dir)
+        curve.append({"path": str(path), "step": info["step"], "epoch": info["epoch"], **final.scores})
+    out_dir = Path(out) if out is not None else (
+        run_dir / "eval" if len(paths) > 1 or paths[0].name == "final" else paths[0].parent / f"eval-{paths[0].name}")
+    metrics = {"schema_version": SCHEMA_VERSION, **final.scores,
+               "parameters": model.parameter_report(),
+               "checkpoint": {"path": str(paths[-1]), "step": curve[-1]["step"], "epoch": curve[-1]["epoch"]},
+               "data": ev.data_info(),
+               "training": training_info(metas[-1], run_cfg, dataset, run_dir),
+               "evaluation": {"signals": ev.signals, "splits": splits, "limit": limit, "batch_size": batch_size,
+                              "description_variant": 0, "robustness_patterns": pats if robustness else None,
+                              "checkpoints_evaluated": len(paths), "wall_time_s": None},
+               "checkpoints": curve}
+    write_outputs(out_dir, metrics, final.runs, t0, dataset)
+    return out_dir

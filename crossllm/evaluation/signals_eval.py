@@ -1,0 +1,159 @@
+"""Run one mode signal over a split, batched, and score its language and action outputs.
+
+The inputs and targets come from the task's own ``batch`` (variant 0, the canonical
+description), so evaluation sees exactly what training built for that signal.
+"""
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from crossllm.evaluation.common import chunks, pad_trajectories
+from crossllm.evaluation.judge import ACTION_CODES, KinematicJudge, SampleContext
+from crossllm.evaluation.metrics import (bleu2, empty_share, exact_match, normalize_text, nrmse,
+                                         nrmse_padded_variant)
+
+# Signals whose language target is empty (EOS only): we report how often the output is empty.
+EMPTY_TARGET_SIGNALS = ("execute", "repeat_action")
+# Signals whose action target is the whole demonstrated trajectory: these are judged.
+JUDGED_SIGNALS = ("execute", "repeat_action")
+# Extra tokens allowed beyond the longest reference: room to see a model that does not stop.
+GENERATION_MARGIN = 8
+
+
+@dataclass
+class SignalRun:
+    """Everything one signal produced on one split (kept for plots and predictions.jsonl)."""
+
+    signal: str
+    split: str
+    indices: list[int]
+    prompts: list[str] = field(default_factory=list)
+    outputs: list[str] | None = None  # None when language was not generated
+    references: list[str] = field(default_factory=list)
+    predicted: list[np.ndarray] = field(default_factory=list)  # (T, J) degrees, step 0 = given start
+    target: list[np.ndarray] = field(default_factory=list)  # (T, J) degrees
+
+
+def task_batch(task, signal: str, split: str, indices: list[int]):
+    """``task.batch`` with the canonical description (variant 0) where the task has variants."""
+    if "variant" in inspect.signature(task.batch).parameters:
+        return task.batch(signal, split, indices, None, variant=0)
+    return task.batch(signal, split, indices, None)
+
+
+def max_new_tokens_for(model, references: Sequence[str], cap: int) -> int:
+    """The longest reference in tokens plus a margin, at most ``cap``."""
+    longest = max((len(model.tokenizer(r, add_special_tokens=False)["input_ids"]) for r in references if r),
+                  default=0)
+    return max(GENERATION_MARGIN, min(cap, longest + GENERATION_MARGIN))
+
+
+def _degrees(model, first, target, lengths) -> list[np.ndarray]:
+    """Normalised first frame + (B, T-1, J) target -> per-sample (T, J) arrays in degrees."""
+    full = np.concatenate([first[:, None], target], axis=1)
+    return [model.normalizers.joints.inverse(row[:n]).astype(np.float64) for row, n in zip(full, lengths)]
+
+
+def run_signal(model, task, signal: str, split: str, indices: list[int], batch_size: int,
+               language: bool = True, max_new_tokens: int | None = None, token_cap: int = 128,
+               prompt_fn: Callable[[list, list[str]], list[str]] | None = None,
+               progress: bool = True, desc: str | None = None) -> SignalRun:
+    """Generate text (``model.generate_text``) and trajectories (``model.act``) batch by batch.
+
+    ``prompt_fn(samples, prompts)`` may replace the task's prompts (robustness patterns).
+    """
+    run = SignalRun(signal, split, list(indices))
+    batches = [task_batch(task, signal, split, idx) for idx in chunks(run.indices, batch_size)]
+    for b in batches:
+        run.references += list(b.references if b.references is not None else [""] * len(b.prompts))
+    if language and max_new_tokens is None:
+        max_new_tokens = max_new_tokens_for(model, run.references, token_cap)
+    samples = task.samples(split)
+    outputs: list[str] = []
+    for b in tqdm(batches, desc=desc or f"{signal}/{split}", disable=not progress, leave=False):
+        prompts = list(b.prompts)
+        if prompt_fn is not None:
+            prompts = prompt_fn([samples[i] for i in b.indices], prompts)
+        run.prompts += prompts
+        if language:
+            outputs += model.generate_text(prompts, actions=b.action, max_new_tokens=max_new_tokens)
+        run.predicted += [t.astype(np.float64) for t in model.act(prompts, actions=b.action)]
+        lengths = b.action.lengths.tolist()
+        run.target += _degrees(model, b.action.first_joints.cpu().numpy(), b.action_target.cpu().numpy(), lengths)
+    run.outputs = outputs if language else None
+    return run
+
+
+# --------------------------------------------------------------------------- scoring
+
+def language_metrics(signal: str, outputs: list[str], references: list[str],
+                     variants: list[list[str]] | None = None) -> dict:
+    """Empty share for empty-target signals; otherwise accuracy and BLEU-2 against the target."""
+    result = {"empty_share": empty_share(outputs)}
+    if signal in EMPTY_TARGET_SIGNALS or all(normalize_text(r) == "" for r in references):
+        return {"target": "empty", **result}
+    result = {"target": "text", "sentence_accuracy": exact_match(outputs, references),
+              "bleu2": bleu2(outputs, references), **result}
+    if variants is not None:  # describe: any of the sample's 4 (synonym) descriptions counts
+        hits = [normalize_text(o) in {normalize_text(v) for v in vs} for o, vs in zip(outputs, variants)]
+        result["sentence_accuracy_any_variant"] = float(np.mean(hits))
+    return result
+
+
+def action_metrics(predicted: list[np.ndarray], target: list[np.ndarray],
+                   value_range: tuple[float, float]) -> dict:
+    """NRMSE (%) over steps 1..T-1 (step 0 is given to the decoder, not predicted)."""
+    pred, mask = pad_trajectories([p[1:] for p in predicted])
+    gold, _ = pad_trajectories([t[1:] for t in target])
+    return {"nrmse": nrmse(pred, gold, mask, value_range=value_range),
+            "nrmse_padded": nrmse_padded_variant(pred, gold, mask)}
+
+
+def reference_trajectories(dataset) -> dict[str, np.ndarray]:
+    """One demonstrated trajectory per action code, the first sample of each (CLANT repeats
+    one identical trajectory per action, so this equals ``references_from_clant``)."""
+    refs: dict[str, np.ndarray] = {}
+    for s in dataset.samples:
+        if s.action in ACTION_CODES:
+            refs.setdefault(s.action, np.asarray(s.joints, dtype=np.float64))
+    return refs
+
+
+def make_judge(dataset) -> tuple[KinematicJudge | None, str | None]:
+    """The kinematic judge for this data set, or (None, why not)."""
+    refs = reference_trajectories(dataset)
+    missing = sorted(set(ACTION_CODES) - set(refs))
+    if missing:
+        return None, f"data set {dataset.name!r} lacks action codes {missing}"
+    if any(s.joints.shape[1] != 10 for s in dataset.samples[:1]):
+        return None, "the judge needs NICO's 10 joints"
+    return KinematicJudge(refs), None
+
+
+def judge_metrics(judge: KinematicJudge, predicted: list[np.ndarray], samples: list) -> dict:
+    """Shares of generated trajectories the judge calls action-correct, successful, perfect."""
+    verdicts = [judge.judge(p, SampleContext(s.action)) for p, s in zip(predicted, samples)]
+    share = lambda key: float(np.mean([getattr(v, key) for v in verdicts]))  # noqa: E731
+    return {"n": len(verdicts), "action_ok": share("action_ok"), "successful": share("successful"),
+            "perfect": share("perfect")}
+
+
+def score_signal(run: SignalRun, task, value_range: tuple[float, float],
+                 judge: KinematicJudge | None) -> dict:
+    """metrics.json's entry for one signal on one split."""
+    samples = [task.samples(run.split)[i] for i in run.indices]
+    metrics: dict = {"n": len(run.indices)}
+    if run.outputs is not None:
+        variants = None
+        if run.signal == "describe" and hasattr(task, "description"):
+            variants = [[task.description(s, None, v) for v in range(len(s.descriptions))] for s in samples]
+        metrics["language"] = language_metrics(run.signal, run.outputs, run.references, variants)
+    metrics["action"] = action_metrics(run.predicted, run.target, value_range)
+    if judge is not None and run.signal in JUDGED_SIGNALS:
+        metrics["judge"] = judge_metrics(judge, run.predicted, samples)
+    return metrics
