@@ -8,8 +8,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
-from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
 
 
 @dataclass
@@ -40,8 +40,26 @@ class ActionBatch:
         return self.features.shape[0]
 
 
+# Sequences are encoded in groups of similar length (lengths rounded up to a multiple of
+# this many steps), each padded only to its own longest member: CLANT's lengths
+# {40, 50, 60, 85} give 3 groups and 3 % padded steps instead of 34 % for one batch-wide pad.
+LENGTH_BUCKET = 16
+
+
 class ActionEncoder(nn.Module):
-    """Bidirectional LSTM over [vision ⊕ joints]; padded steps are skipped (packed sequences)."""
+    """Bidirectional LSTM over [vision ⊕ joints]; padded steps never reach a valid output.
+
+    The result equals running ``self.lstm`` on packed sequences, computed with less work:
+    - identical inputs in a batch are encoded once (translate's "at rest" input has one
+      row per length; the encoder has no dropout, so this changes nothing);
+    - sequences run in length groups, one fused full-length LSTM call per layer and
+      direction, the backward direction on each sequence reversed within its own length
+      (its padding stays at the end, where it cannot influence earlier steps).
+    Why not ``pack_padded_sequence``: on CPU its backward pass zero-fills and accumulates
+    a gradient of the whole packed input at every time step, O(T x sum of lengths) memory
+    traffic that took most of a training step (docs/benchmarks.md). ``self.lstm`` owns the
+    weights, so checkpoints keep their parameter names.
+    """
 
     def __init__(self, input_size: int, hidden: int = 256, layers: int = 2):
         super().__init__()
@@ -49,14 +67,48 @@ class ActionEncoder(nn.Module):
         self.output_size = 2 * hidden
 
     def forward(self, features: Tensor, lengths: Tensor) -> Tensor:
-        packed = pack_padded_sequence(features, lengths.cpu(), batch_first=True, enforce_sorted=False)
-        out, _ = self.lstm(packed)
-        out, _ = pad_packed_sequence(out, batch_first=True, total_length=features.shape[1])
+        b, t, _ = features.shape
+        lengths = lengths.to(features.device)
+        key = torch.cat([features.reshape(b, -1), lengths[:, None].to(features.dtype)], 1)
+        unique, inverse = torch.unique(key, dim=0, return_inverse=True)
+        if len(unique) < b and not features.requires_grad:  # encode each distinct input once
+            first = torch.full((len(unique),), b, dtype=torch.long, device=features.device)
+            first = first.scatter_reduce(0, inverse, torch.arange(b, device=features.device), "amin")
+            return self.forward(features[first], lengths[first])[inverse]
+        out = features.new_zeros(b, t, self.output_size)
+        buckets = (lengths + LENGTH_BUCKET - 1) // LENGTH_BUCKET
+        for bucket in buckets.unique().tolist():
+            idx = (buckets == bucket).nonzero()[:, 0]
+            n = int(lengths[idx].max())
+            out = out.index_put((idx,), F.pad(self._encode(features[idx, :n], lengths[idx]), (0, 0, 0, t - n)))
         return out  # (B, T, 2H), zeros at padded steps
+
+    def _encode(self, features: Tensor, lengths: Tensor) -> Tensor:
+        steps = torch.arange(features.shape[1], device=features.device)[None]
+        valid = steps < lengths[:, None]
+        # the index that reverses each sequence's valid part and leaves its padding in place
+        rev = torch.where(valid, lengths[:, None] - 1 - steps, steps).unsqueeze(-1)
+        flip = lambda x: x.gather(1, rev.expand(-1, -1, x.shape[-1]))  # noqa: E731
+        x = features
+        for layer in range(self.lstm.num_layers):
+            x = torch.cat([self._direction(x, layer, ""), flip(self._direction(flip(x), layer, "_reverse"))], -1)
+        return x * valid.unsqueeze(-1).to(x.dtype)
+
+    def _direction(self, x: Tensor, layer: int, suffix: str) -> Tensor:
+        lstm = self.lstm
+        weights = [getattr(lstm, f"{w}_l{layer}{suffix}") for w in ("weight_ih", "weight_hh", "bias_ih", "bias_hh")]
+        zeros = x.new_zeros(1, x.shape[0], lstm.hidden_size)
+        return torch.lstm(x, (zeros, zeros), weights, True, 1, 0.0, self.training, False, True)[0]
 
 
 class ActionDecoder(nn.Module):
-    """Predicts joints step by step from an initial state given by the pooled CMT output."""
+    """Predicts joints step by step from an initial state given by the pooled CMT output.
+
+    The recurrence is ``self.lstm``'s (same weights, same gate order), written out per
+    step: on CPU a one-step ``nn.LSTM`` call costs about twice the written-out cell (one
+    matmul per layer plus elementwise work), as the fused kernel is set up anew for every
+    call (docs/benchmarks.md).
+    """
 
     def __init__(self, context_size: int, vision_dim: int, joint_dim: int, hidden: int = 256, layers: int = 2):
         super().__init__()
@@ -67,14 +119,20 @@ class ActionDecoder(nn.Module):
 
     def forward(self, context: Tensor, first_joints: Tensor, vision: Tensor, steps: int) -> Tensor:
         """(B, steps, J): the joints at time 1..steps, each fed back as the next input."""
-        b = context.shape[0]
-        state = self.init_state(context).view(b, self.layers, 2, self.hidden).permute(2, 1, 0, 3)
-        h, c = state[0].contiguous(), state[1].contiguous()
+        state = self.init_state(context).view(context.shape[0], self.layers, 2, self.hidden)
+        h, c = list(state[:, :, 0].unbind(1)), list(state[:, :, 1].unbind(1))
+        lstm = self.lstm
+        weights = [torch.cat([getattr(lstm, f"weight_ih_l{k}"), getattr(lstm, f"weight_hh_l{k}")], 1)
+                   for k in range(self.layers)]
+        biases = [getattr(lstm, f"bias_ih_l{k}") + getattr(lstm, f"bias_hh_l{k}") for k in range(self.layers)]
         joints = first_joints
         outputs = []
-        for t in range(steps):  # one fused multi-layer cell call per step, no host syncs
-            x = torch.cat([vision[:, t], joints], dim=-1).unsqueeze(1)
-            y, (h, c) = self.lstm(x, (h, c))
-            joints = torch.tanh(self.out(y[:, 0]))
+        for t in range(steps):  # no host syncs: the loop length is known
+            x = torch.cat([vision[:, t], joints], -1)
+            for k in range(self.layers):
+                i, f, g, o = F.linear(torch.cat([x, h[k]], -1), weights[k], biases[k]).chunk(4, -1)
+                c[k] = torch.sigmoid(f) * c[k] + torch.sigmoid(i) * torch.tanh(g)
+                h[k] = x = torch.sigmoid(o) * torch.tanh(c[k])
+            joints = torch.tanh(self.out(x))
             outputs.append(joints)
         return torch.stack(outputs, dim=1)

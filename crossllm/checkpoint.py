@@ -79,14 +79,31 @@ def verify(path: str | os.PathLike) -> None:
     mf = path / MANIFEST_NAME
     if not mf.is_file():
         raise CheckpointError(f"checkpoint {str(path)!r} has no {MANIFEST_NAME}: incomplete or not written by crossllm")
-    manifest = json.loads(mf.read_text())
-    for name, meta in manifest.items():
+    try:
+        manifest = json.loads(mf.read_text())
+        entries = [(str(name), int(meta["size"]), str(meta["sha256"])) for name, meta in manifest.items()]
+    except (OSError, UnicodeDecodeError, ValueError, TypeError, KeyError, AttributeError) as e:
+        raise CheckpointError(f"checkpoint {str(path)!r}: {MANIFEST_NAME} is unreadable or malformed "
+                              f"({type(e).__name__}: {e}); expected {{file: {{size, sha256}}}}") from None
+    for name, size, sha in entries:
         f = path / name
         if not f.is_file():
             raise CheckpointError(f"checkpoint {str(path)!r}: {name} is missing")
-        if f.stat().st_size != meta["size"] or _sha256(f) != meta["sha256"]:
+        if f.stat().st_size != size or _sha256(f) != sha:
             raise CheckpointError(f"checkpoint {str(path)!r}: {name} is truncated or corrupted "
-                                  f"(size {f.stat().st_size}, expected {meta['size']})")
+                                  f"(size {f.stat().st_size}, expected {size})")
+
+
+def load_tensors(path: str | os.PathLike) -> dict[str, torch.Tensor]:
+    """A safetensors file, or a CheckpointError (a pickle renamed to .safetensors is refused
+    by the safetensors parser: nothing is ever unpickled)."""
+    from safetensors import SafetensorError
+
+    try:
+        return load_file(str(path))
+    except (SafetensorError, OSError) as e:
+        raise CheckpointError(f"{str(path)!r} is not a readable safetensors file ({e}); crossllm loads "
+                              f"safetensors only and never unpickles .bin/.pt files") from None
 
 
 def save_checkpoint(model, directory: str | os.PathLike, extra: dict[str, Any] | None = None,
@@ -124,6 +141,9 @@ def read_meta(path: str | os.PathLike) -> dict[str, Any]:
         meta = json.loads((path / CONFIG_NAME).read_text())
     except (OSError, json.JSONDecodeError) as e:
         raise CheckpointError(f"checkpoint {str(path)!r}: cannot read {CONFIG_NAME}: {e}") from None
+    if not isinstance(meta, dict) or not isinstance(meta.get("format_version", 0), int):
+        raise CheckpointError(f"checkpoint {str(path)!r}: {CONFIG_NAME} is not a crossllm checkpoint config "
+                              f"(expected a JSON object with an integer format_version)")
     if meta.get("format_version", 0) > FORMAT_VERSION:
         raise CheckpointError(
             f"checkpoint {str(path)!r} was written by crossllm {meta.get('crossllm_version')} (format "
@@ -136,8 +156,8 @@ def load_checkpoint(cls, path: str | os.PathLike, split: int | None = None, llm:
     from .loading import load_llm
 
     path = Path(path)
+    meta = read_meta(path)  # first: a newer format should say "upgrade", not "corrupted"
     verify(path)
-    meta = read_meta(path)
     model_cfg = dict(meta["model"])
     if split is not None and split != model_cfg.get("split"):
         raise CheckpointError(f"checkpoint {str(path)!r} was trained with split={model_cfg.get('split')}; "
@@ -152,10 +172,13 @@ def load_checkpoint(cls, path: str | os.PathLike, split: int | None = None, llm:
         raise CheckpointError(f"checkpoint {str(path)!r} was trained on base LLM {meta['base']['name']!r} "
                               f"({want}); the given base {base!r} differs ({fp})")
     config.llm = base
+    from .methods import method_class
+
+    cls = method_class(config.method)  # the class of the method that wrote the checkpoint
     model = cls(llm_model, tok, config, resolved, Normalizers.from_dict(meta["normalizers"]))
     if hasattr(model, "load_adapter_files"):
         model.load_adapter_files(path)
-    state = load_file(str(path / WEIGHTS_NAME))
+    state = load_tensors(path / WEIGHTS_NAME)
     expected = model.trainable_state_dict()
     missing = sorted(set(expected) - set(state))
     unexpected = sorted(set(state) - set(expected))

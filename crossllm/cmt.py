@@ -74,21 +74,45 @@ class CrossAttentionLayer(nn.Module):
         b, n, w = x.shape
         return x.view(b, n, self.heads, w // self.heads).transpose(1, 2)
 
-    def memory(self, action: Tensor) -> tuple[Tensor, Tensor]:
-        return self._split(self.k(action)), self._split(self.v(action))
+    def memory(self, action: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
+        """Keys and values from the valid steps ``action`` (N, width) of the (B, T) ``mask``;
+        padded steps get zeros (attention never reads them)."""
+        full = lambda x: x.new_zeros(*mask.shape, x.shape[-1]).index_put((mask,), x)  # noqa: E731
+        return self._split(full(self.k(action))), self._split(full(self.v(action)))
 
-    def forward(self, x: Tensor, keys: Tensor, values: Tensor, mask: Tensor) -> Tensor:
-        b, n, w = x.shape
-        q = self._split(self.q(x))
-        attn_mask = mask[:, None, None, :]  # bool: True = attend
-        att = F.scaled_dot_product_attention(q, keys, values, attn_mask=attn_mask)
-        att = self.o(att.transpose(1, 2).reshape(b, n, w))
+    def forward(self, x: Tensor, keys: Tensor, values: Tensor, mask: Tensor, tokens: "Tokens") -> Tensor:
+        """``x``: (N, width), the valid language tokens; ``mask``: (B, T) valid action steps."""
+        q = self._split(tokens.unpack(self.q(x)))  # attention runs per sample on the (B, L) grid
+        att = F.scaled_dot_product_attention(q, keys, values, attn_mask=mask[:, None, None, :])
+        att = self.o(tokens.pack(att.transpose(1, 2).flatten(2)))
         x = self.attn_norm(x + self.dropout(att))
         return self.ff_norm(x + self.dropout(self.ff(x)))
 
 
+class Tokens:
+    """The valid positions of a (B, L) language mask as one flat index.
+
+    Every CMT operation but the attention itself is per position, and no position attends
+    to another, so the CMT runs on the N valid tokens only (translate batches are about
+    half padding) and puts them back on the (B, L) grid where the attention needs it.
+    """
+
+    def __init__(self, mask: Tensor):
+        self.shape = tuple(mask.shape)
+        self.index = mask.reshape(-1).nonzero()[:, 0]
+
+    def pack(self, x: Tensor) -> Tensor:
+        """(B, L, ...) -> (N, ...)"""
+        return x.reshape(-1, *x.shape[2:])[self.index]
+
+    def unpack(self, x: Tensor, base: Tensor | None = None) -> Tensor:
+        """(N, ...) -> (B, L, ...), with ``base`` (default zeros) at the other positions."""
+        flat = x.new_zeros(self.shape[0] * self.shape[1], *x.shape[1:]) if base is None else base.flatten(0, 1)
+        return flat.index_copy(0, self.index, x).view(*self.shape, *x.shape[1:])
+
+
 class CrossmodalTransformer(nn.Module):
-    """``forward(hidden, positions, memory) -> (hidden + W·h, h)``; h feeds the action decoder."""
+    """``forward(hidden, positions, memory, mask) -> (hidden + W·h, h)``; h feeds the action decoder."""
 
     def __init__(self, hidden_size: int, action_size: int, width: int | None = None, layers: int = 1,
                  heads: int = 4, ff: int = 1024, dropout: float = 0.25, residual_init: str = "zero"):
@@ -109,15 +133,23 @@ class CrossmodalTransformer(nn.Module):
             nn.init.zeros_(self.residual.bias)
 
     def memory(self, action: Tensor, mask: Tensor) -> ActionMemory:
-        a = self.action_norm(self.dropout(F.relu(self.action_in(action))))
-        kv = [layer.memory(a) for layer in self.layers]
-        return ActionMemory([k for k, _ in kv], [v for _, v in kv], mask.bool())
+        # projections at the valid steps only: a third of CLANT's padded (B, T) grid is padding
+        mask = mask.bool()
+        a = self.action_norm(self.dropout(F.relu(self.action_in(action[mask]))))
+        kv = [layer.memory(a, mask) for layer in self.layers]
+        return ActionMemory([k for k, _ in kv], [v for _, v in kv], mask)
 
-    def forward(self, hidden: Tensor, positions: Tensor, memory: ActionMemory) -> tuple[Tensor, Tensor]:
+    def forward(self, hidden: Tensor, positions: Tensor, memory: ActionMemory,
+                mask: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """``mask`` (B, L): the language positions to compute (None: all). Elsewhere the
+        output is ``hidden`` unchanged and h is zero; nothing downstream reads them."""
         memory = memory.expand(hidden.shape[0])
-        x = self.lang_norm(self.dropout(F.relu(self.lang_in(hidden.to(self.lang_in.weight.dtype)))))
-        x = x + sinusoidal_positions(positions, self.width).to(x.dtype)
+        tokens = Tokens(torch.ones(hidden.shape[:2], dtype=torch.bool, device=hidden.device) if mask is None
+                        else mask.bool())
+        low = tokens.pack(hidden)
+        x = self.lang_norm(self.dropout(F.relu(self.lang_in(low.to(self.lang_in.weight.dtype)))))
+        x = x + sinusoidal_positions(tokens.pack(positions), self.width).to(x.dtype)
         for layer, k, v in zip(self.layers, memory.keys, memory.values):
-            x = layer(x, k, v, memory.mask)
-        out = hidden + self.residual(x).to(hidden.dtype)
-        return out, x
+            x = layer(x, k, v, memory.mask, tokens)
+        out = tokens.unpack(low + self.residual(x).to(hidden.dtype), base=hidden)
+        return out, tokens.unpack(x)

@@ -38,6 +38,7 @@ class CMTConfig:
         _check(self.heads >= 1, "cmt.heads must be >= 1")
         _check(self.ff >= 1, "cmt.ff must be >= 1")
         _check(0.0 <= self.dropout < 1.0, f"cmt.dropout must be in [0, 1), got {self.dropout}")
+        _check(self.max_positions >= 1, "cmt.max_positions must be >= 1")
         _check(self.residual_init in ("zero", "random"),
                f"cmt.residual_init must be 'zero' or 'random', got {self.residual_init!r}")
         if self.width is not None:
@@ -120,6 +121,7 @@ class DataConfig:
         _check(self.normalization in ("train", "train+test"),
                f"data.normalization must be 'train' or 'train+test', got {self.normalization!r}")
         _check(self.max_language_tokens >= 4, "data.max_language_tokens must be >= 4")
+        _check(self.synthetic_seed >= 0, f"data.synthetic_seed must be >= 0, got {self.synthetic_seed}")
 
 
 SIGNAL_PRESETS = {
@@ -153,6 +155,9 @@ class TaskConfig:
             total = sum(float(v) for v in self.signals.values())
             _check(math.isclose(total, 1.0, abs_tol=1e-6),
                    f"task.signals: probabilities must sum to 1, they sum to {total:.6g}")
+
+
+DEVICES = ("auto", "cpu", "cuda")
 
 
 @dataclass
@@ -193,6 +198,13 @@ class TrainConfig:
         _check(self.alpha >= 0 and self.beta >= 0, "train.alpha and train.beta must be >= 0")
         _check(self.keep_last >= 1, "train.keep_last must be >= 1")
         _check(self.mixed_precision in ("no", "bf16", "fp16"), "train.mixed_precision must be no, bf16 or fp16")
+        _check(self.warmup_steps >= 0, f"train.warmup_steps must be >= 0, got {self.warmup_steps}")
+        _check(self.eval_every >= 0 and self.save_every >= 0,
+               "train.eval_every and train.save_every must be >= 0 (epochs; 0: only at the end)")
+        _check(self.grad_clip >= 0, f"train.grad_clip must be >= 0 (0: off), got {self.grad_clip}")
+        _check(0 <= self.seed < 2**32, f"train.seed must be in [0, 2**32), got {self.seed}")  # numpy's range
+        _check(self.log_every >= 1, "train.log_every must be >= 1")
+        _check(self.device in DEVICES, f"train.device must be one of {', '.join(DEVICES)}, got {self.device!r}")
 
 
 @dataclass
@@ -224,7 +236,7 @@ def from_dict(cls: type, data: dict[str, Any], where: str = "") -> Any:
         raise ConfigError(f"{where or 'config'}: expected a mapping, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(fields))
+    unknown = sorted(set(data) - set(fields), key=str)  # YAML keys may be numbers: sort as text
     if unknown:
         raise ConfigError(f"{where or 'config'}: unknown key(s) {unknown}; valid keys: {', '.join(fields)}")
     kwargs = {name: _coerce(hints[name], value, f"{where}.{name}".lstrip(".")) for name, value in data.items()}
@@ -287,7 +299,11 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
         if "=" not in item:
             raise ConfigError(f"override {item!r} is not of the form key=value (e.g. train.lr=1e-4)")
         key, raw = item.split("=", 1)
-        value = yaml.safe_load(raw) if raw != "" else None
+        try:
+            value = yaml.safe_load(raw) if raw != "" else None
+        except yaml.YAMLError as e:
+            raise ConfigError(f"override {item!r}: the value is not valid YAML ({e.__class__.__name__}); "
+                              f"quote strings, write lists as [a, b] and mappings as {{k: v}}") from None
         node = data
         parts = key.strip().split(".")
         for part in parts[:-1]:
@@ -306,8 +322,11 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
         if not p.is_file():
             raise ConfigError(f"config file {str(p)!r} does not exist")
         try:
-            data = yaml.safe_load(p.read_text()) or {}
-        except yaml.YAMLError as e:
+            data = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
+        except (yaml.YAMLError, UnicodeDecodeError) as e:
             raise ConfigError(f"config file {str(p)!r} is not valid YAML: {e}") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"config file {str(p)!r}: expected a mapping of sections "
+                              f"({', '.join(f.name for f in dataclasses.fields(RunConfig))}), got {type(data).__name__}")
     data = apply_overrides(data, overrides or [])
     return from_dict(RunConfig, data).validate()

@@ -13,6 +13,7 @@ from pathlib import Path
 from urllib.parse import urlparse
 
 import torch
+from safetensors import SafetensorError
 
 from .errors import ModelLoadError
 
@@ -94,11 +95,28 @@ def _load(cls, resolved: ResolvedLLM, revision: str | None, local_only: bool, **
     return cls.from_pretrained(resolved.path, **kw)
 
 
+PICKLE_SUFFIXES = (".bin", ".pt", ".pth", ".ckpt", ".pkl")
+
+
+def _refuse_pickled_weights(resolved: ResolvedLLM) -> None:
+    """A local model directory with pickled weights only is refused before anything opens them."""
+    p = Path(resolved.path)
+    if resolved.gguf_file or not p.is_dir() or any(p.glob("*.safetensors")):
+        return
+    pickled = sorted(f.name for f in p.iterdir() if f.suffix in PICKLE_SUFFIXES)
+    if pickled:
+        raise ModelLoadError(
+            f"{str(p)!r} has pickled weights only ({', '.join(pickled)}) and no .safetensors file; crossllm never "
+            f"unpickles (a pickle can run code). Convert it where you trust the file: "
+            f"AutoModel.from_pretrained(dir).save_pretrained(dir, safe_serialization=True)")
+
+
 def load_llm(name_or_path: str, revision: str | None = None, dtype: str = "float32"):
     """Return ``(model, tokenizer, resolved)``; the model is in eval mode and frozen."""
     from transformers import AutoConfig, AutoModelForCausalLM, AutoModelForSeq2SeqLM, AutoTokenizer
 
     resolved = resolve_llm(name_or_path)
+    _refuse_pickled_weights(resolved)
     is_local = resolved.gguf_file is not None or Path(resolved.path).exists()
     local_only = is_local
     if not is_local:
@@ -112,12 +130,17 @@ def load_llm(name_or_path: str, revision: str | None = None, dtype: str = "float
         kw = {"gguf_file": resolved.gguf_file} if resolved.gguf_file else {}
         config = AutoConfig.from_pretrained(resolved.path, revision=revision, local_files_only=local_only, **kw)
         cls = AutoModelForSeq2SeqLM if getattr(config, "is_encoder_decoder", False) else AutoModelForCausalLM
-        model = _load(cls, resolved, revision, local_only, dtype=DTYPES[dtype])
+        # safetensors only: transformers would otherwise torch.load a pytorch_model.bin (a pickle)
+        safe = {} if resolved.gguf_file else {"use_safetensors": True}
+        model = _load(cls, resolved, revision, local_only, dtype=DTYPES[dtype], **safe)
         tokenizer = _load(AutoTokenizer, resolved, revision, local_only)
     except OSError as e:
         raise ModelLoadError(f"could not load model {name_or_path!r}: {e}") from None
     except ValueError as e:
         raise ModelLoadError(f"could not load model {name_or_path!r}: {e}") from None
+    except SafetensorError as e:  # e.g. a pickle renamed to model.safetensors: refused, never run
+        raise ModelLoadError(f"could not load model {name_or_path!r}: its .safetensors weights are not valid "
+                             f"safetensors ({e})") from None
     if tokenizer.pad_token_id is None:
         # decoder-only LMs often ship without a pad token; EOS is the usual stand-in
         tokenizer.pad_token = tokenizer.eos_token

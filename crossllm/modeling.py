@@ -87,6 +87,10 @@ class CrossModel(nn.Module):
         config = from_dict(ModelConfig, {**data, "llm": name_or_path, "split": split})
         config.validate()
         llm, tok, resolved = load_llm(config.llm, config.revision, config.dtype)
+        if cls is CrossModel:  # model.method picks the class (crossllm.methods); a subclass is itself
+            from .methods import method_class
+
+            cls = method_class(config.method)
         return cls(llm, tok, config, resolved, overrides.get("normalizers"))
 
     def save_pretrained(self, directory: str | Path) -> Path:
@@ -140,7 +144,7 @@ class CrossModel(nn.Module):
                 logits: bool = True, joints: bool = True) -> CrossOutput:
         low = self.lower(text.input_ids, text.attention_mask) if lower is None else lower
         memory = self.action_memory(action)
-        hidden, h = self.cmt(low, self.positions(text.attention_mask), memory)
+        hidden, h = self.cmt(low, self.positions(text.attention_mask), memory, text.attention_mask)
         w = text.prompt_mask.unsqueeze(-1).to(h.dtype)
         pooled = (h * w).sum(1) / w.sum(1).clamp(min=1.0)
         traj = None
@@ -148,9 +152,13 @@ class CrossModel(nn.Module):
             steps = int(action.features.shape[1]) - 1
             traj = self.action_decoder(pooled, action.first_joints, action.decoder_vision, steps)
         out_logits = None
-        if logits and (text.labels is not None or not self.is_encoder_decoder):
-            labels = text.labels if self.is_encoder_decoder else None
-            out_logits = self.adapter.upper_logits(hidden, text.attention_mask, labels=labels)
+        if logits and self.is_encoder_decoder and text.labels is not None:
+            # the decoder inputs HF would derive from the labels, without the loss HF would
+            # then compute too (a log-softmax over the vocabulary that nothing reads)
+            dec_ids = self.llm.prepare_decoder_input_ids_from_labels(labels=text.labels)
+            out_logits = self.adapter.upper_logits(hidden, text.attention_mask, decoder_input_ids=dec_ids)
+        elif logits and not self.is_encoder_decoder:
+            out_logits = self.adapter.upper_logits(hidden, text.attention_mask)
         return CrossOutput(low, hidden, pooled, traj, out_logits)
 
     # ------------------------------------------------------------------ actions
@@ -188,7 +196,7 @@ class CrossModel(nn.Module):
                   pad_token_id=self.tokenizer.pad_token_id, **gen_kwargs)
         if self.is_encoder_decoder:
             low = self.lower(text.input_ids, text.attention_mask)
-            hidden, _ = self.cmt(low, self.positions(text.attention_mask), memory)
+            hidden, _ = self.cmt(low, self.positions(text.attention_mask), memory, text.attention_mask)
             ids = self.adapter.generate(hidden, text.attention_mask, **kw)
         else:
             tracker = _PositionTracker(self.positions(text.attention_mask))

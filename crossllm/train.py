@@ -7,6 +7,7 @@ resumed run continues exactly where it stopped.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import random
@@ -18,12 +19,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.torch import load_file
 
 from .cache import LowerCache
-from .checkpoint import CONFIG_NAME, read_meta, save_checkpoint, verify
+from .checkpoint import CONFIG_NAME, load_tensors, read_meta, save_checkpoint, verify
 from .config import RunConfig, to_dict
-from .errors import CheckpointError, CrossLLMError
+from .errors import CheckpointError, ConfigError, CrossLLMError
 
 STATE_TENSORS = "training_state.safetensors"
 
@@ -49,6 +49,10 @@ def build(cfg: RunConfig, dataset=None, model=None):
     from .modeling import CrossModel
     from .tasks import TASKS
 
+    try:  # fail before loading data and model
+        task_cls = TASKS.get(cfg.task.name)
+    except KeyError as e:
+        raise ConfigError(f"task.name: {e.args[0]}") from None
     if dataset is None:
         source = cfg.data.source
         if source == "auto":  # CLANT where it can be found, else the synthetic set
@@ -65,8 +69,29 @@ def build(cfg: RunConfig, dataset=None, model=None):
         m = to_dict(cfg.model)
         llm, split = m.pop("llm"), m.pop("split")
         model = CrossModel.from_pretrained(llm, split=split, normalizers=norms, **m)
-    task = TASKS.get(cfg.task.name)(cfg, dataset, model)
+    _fit_language_length(cfg, model)
+    task = task_cls(cfg, dataset, model)
     return dataset, model, task
+
+
+# Families with a learned position table: a longer sequence is an index error deep in torch.
+# (Rotary and relative-position models have no hard limit.)
+_POSITION_TABLES = {"gpt2": "n_positions", "bart": "max_position_embeddings", "mbart": "max_position_embeddings"}
+
+
+def _fit_language_length(cfg: RunConfig, model) -> None:
+    """Lower data.max_language_tokens (with a warning) so the longest sequence fits the model."""
+    key = _POSITION_TABLES.get(model.config_model_type)
+    limit = getattr(model.llm.config, key, None) if key else None
+    if limit is None:
+        return
+    # decoder-only: prompt + target + EOS is one sequence; encoder-decoder: each side alone
+    fits = limit if model.is_encoder_decoder else (limit - 1) // 2
+    if cfg.data.max_language_tokens > fits:
+        warnings.warn(f"data.max_language_tokens={cfg.data.max_language_tokens} exceeds what "
+                      f"{model.config_model_type} ({key}={limit}) can take; inputs and targets are truncated "
+                      f"to {fits} tokens", stacklevel=3)
+        cfg.data.max_language_tokens = fits
 
 
 def _lr_factor(cfg, step: int, total: int) -> float:
@@ -82,19 +107,29 @@ def _lr_factor(cfg, step: int, total: int) -> float:
 
 class Trainer:
     def __init__(self, cfg: RunConfig, dataset=None, model=None, progress: bool = True):
-        from accelerate import Accelerator
+        from accelerate import Accelerator, DistributedDataParallelKwargs
 
         self.cfg = cfg
         tc = cfg.train
-        self.accelerator = Accelerator(cpu=tc.device == "cpu", mixed_precision=tc.mixed_precision)
+        # LoRA above the split gets no gradient from signals that stop at the split (the
+        # translate h-vector loss); DDP must then be told to expect unused parameters.
+        ddp = DistributedDataParallelKwargs(find_unused_parameters=cfg.model.method != "cmt")
+        self.accelerator = Accelerator(cpu=tc.device == "cpu", mixed_precision=tc.mixed_precision,
+                                       kwargs_handlers=[ddp])
         torch.manual_seed(tc.seed)
         random.seed(tc.seed)
         np.random.seed(tc.seed)
+        if tc.device == "cuda" and not torch.cuda.is_available():
+            raise TrainingError("train.device=cuda but no CUDA GPU is visible; use train.device=auto or cpu")
+        world = self.accelerator.num_processes
+        if tc.batch_size % world:
+            raise TrainingError(f"train.batch_size={tc.batch_size} must be a multiple of the number of processes "
+                                f"({world}): each rank takes an equal share of every global batch")
         self.dataset, self.model, self.task = build(cfg, dataset, model)
         self.model.to(self.accelerator.device)
-        if tc.gradient_checkpointing and hasattr(self.model.llm, "gradient_checkpointing_enable"):
-            self.model.llm.gradient_checkpointing_enable()
-        self.out = Path(cfg.out)
+        if tc.gradient_checkpointing:
+            checkpoint_upper_blocks(self.model)
+        self.out = Path(cfg.out).expanduser().resolve()  # reported in TrainResult.out and by the CLI
         self.progress = progress
         self.probs = cfg.task.probabilities()
         unknown = sorted(set(self.probs) - set(self.task.signals))
@@ -124,8 +159,7 @@ class Trainer:
             self.pos = 0
         idx = self.perm[self.pos:self.pos + b].tolist()
         self.pos += b
-        world, rank = self.accelerator.num_processes, self.accelerator.process_index
-        return signal, idx[rank::world]
+        return signal, idx  # the global batch: every rank draws it, each trains on its share
 
     @property
     def epoch(self) -> float:
@@ -141,9 +175,17 @@ class Trainer:
         for g in self.optimizer.param_groups:
             g["lr"] = tc.lr * _lr_factor(tc, self.step, self.total_steps)
         self.model.train()
+        # Every rank builds the whole global batch (same description draws, same generator
+        # state as one process) and keeps its rows: ranks never drift apart in what they sample.
         batch = self.task.batch(signal, "train", idx, self.gen)
+        world = self.accelerator.num_processes
+        if world > 1:
+            batch = shard_batch(batch, self.accelerator.process_index, world)
         loss, parts = self.task.loss(batch, self.cache, self.forward)
-        if not torch.isfinite(loss):
+        if world > 1:  # log the mean over ranks, and let a NaN on any rank stop all of them
+            parts = dict(zip(parts, self.accelerator.reduce(
+                torch.tensor(list(parts.values()), device=loss.device), reduction="mean").tolist()))
+        if not (torch.isfinite(loss) and all(math.isfinite(v) for v in parts.values())):
             raise TrainingError(
                 f"non-finite loss ({parts}) at step {self.step} for signal {signal!r}, training samples "
                 f"{idx[:16]}{'...' if len(idx) > 16 else ''}; the last checkpoint is untouched. Lower train.lr "
@@ -185,6 +227,8 @@ class Trainer:
         if acc.is_main_process:
             self.out.mkdir(parents=True, exist_ok=True)
             (self.out / "config.yaml").write_text(_yaml(to_dict(self.cfg)))
+            if resume:
+                _trim_metrics(self.out / "metrics.jsonl", self.step)
         log = _Logger(self.out, acc.is_main_process, self.progress, self.total_steps, self.step)
         save_every, eval_every = self._every(tc.save_every), self._every(tc.eval_every)
         t0 = time.time()
@@ -253,9 +297,13 @@ class Trainer:
                           stacklevel=2)
             return False
         meta = read_meta(path)
+        saved, now = meta.get("run", {}).get("model", {}), to_dict(self.cfg.model)
+        if differ := sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k)):
+            raise CheckpointError(f"--resume: {str(path)!r} was trained with other model settings (model.{differ}); "
+                                  f"resume with the same model.* config or train into a new --out")
         state = meta["trainer"]
-        weights = load_file(str(path / "model.safetensors"))
-        extra = load_file(str(path / STATE_TENSORS))
+        weights = load_tensors(path / "model.safetensors")
+        extra = load_tensors(path / STATE_TENSORS)
         with torch.no_grad():
             for k, p in self.model.named_parameters():
                 if k in weights:
@@ -275,6 +323,41 @@ def train(cfg: RunConfig, resume: bool = False, progress: bool = True, dataset=N
 
 
 # -------------------------------------------------------------------- helpers
+
+def shard_batch(batch, rank: int, world: int):
+    """Rows ``rank, rank + world, ...`` of every list and tensor of a (nested) batch dataclass."""
+    def cut(v):
+        if dataclasses.is_dataclass(v):
+            return dataclasses.replace(v, **{f.name: cut(getattr(v, f.name)) for f in dataclasses.fields(v)})
+        if isinstance(v, list) or (torch.is_tensor(v) and v.dim() > 0):
+            return v[rank::world]
+        return v
+
+    return cut(batch)
+
+
+def checkpoint_upper_blocks(model) -> int:
+    """Recompute the frozen blocks above the split during backward instead of storing their
+    activations. HF's own switch only fires in ``module.training``, which our frozen LLM never
+    is (it keeps dropout off), so the block forwards are wrapped here. Returns how many."""
+    from torch.utils.checkpoint import checkpoint
+    from transformers.modeling_layers import GradientCheckpointingLayer
+
+    prefixes = tuple(model.adapter.upper_module_prefixes())
+    wrapped = 0
+    for name, module in model.llm.named_modules():
+        if isinstance(module, GradientCheckpointingLayer) and f"{name}.".startswith(prefixes):
+            def forward(*args, _plain=module.forward, **kwargs):
+                if torch.is_grad_enabled():  # generation and evaluation run as usual
+                    return checkpoint(_plain, *args, use_reentrant=False, **kwargs)
+                return _plain(*args, **kwargs)
+
+            module.forward = forward
+            wrapped += 1
+    if not wrapped:
+        warnings.warn("train.gradient_checkpointing: no blocks above the split to checkpoint", stacklevel=2)
+    return wrapped
+
 
 def _optimizer_tensors(opt) -> tuple[dict[str, torch.Tensor], dict]:
     sd = opt.state_dict()
@@ -312,6 +395,20 @@ def _tuplify(obj):
     return obj
 
 
+def _trim_metrics(path: Path, step: int) -> None:
+    """On resume: drop records past the checkpoint (those steps run again) and a line a crash cut."""
+    if not path.is_file():
+        return
+    keep = []
+    for line in path.read_text().splitlines():
+        try:
+            if json.loads(line).get("step", 0) <= step:
+                keep.append(line + "\n")
+        except (json.JSONDecodeError, AttributeError):
+            continue
+    path.write_text("".join(keep))
+
+
 def _yaml(data: dict) -> str:
     import yaml
 
@@ -327,7 +424,7 @@ class _Logger:
         self.file = self.tb = self.bar = None
         if not main:
             return
-        self.file = open(out / "metrics.jsonl", "a")
+        self.file = open(out / "metrics.jsonl", "a", buffering=1)  # line-buffered: a crash loses no finished step
         try:
             from torch.utils.tensorboard import SummaryWriter
 
