@@ -93,18 +93,19 @@ def model_dirs(names: list[str], dataset, work: Path) -> dict[str, str]:
     return out
 
 
-def matmul_rate(n: int = 1024, repeats: int = 20) -> float:
-    """Median fp32 matmul rate of this machine in FLOP/s (the FLOP floor's denominator),
-    measured on square ``n``-sized products, the best case for the BLAS library."""
+def matmul_rate(n: int = 2048, repeats: int = 10) -> float:
+    """This machine's fp32 matmul rate in FLOP/s, from the fastest of ``repeats`` square
+    ``n``-sized products (the BLAS library's best case; the fastest, as the others mostly
+    measure other processes sharing the cores)."""
     a, b = torch.randn(n, n), torch.randn(n, n)
-    for _ in range(3):
+    for _ in range(2):
         a @ b
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         a @ b
         times.append(time.perf_counter() - t0)
-    return 2 * n ** 3 / statistics.median(times)
+    return 2 * n ** 3 / min(times)
 
 
 def _lstm_flops(input_shape, w_ih, w_hh, *args, **kwargs) -> int:

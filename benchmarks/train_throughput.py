@@ -8,8 +8,10 @@ stack cache is first filled with every training text (what the first epoch does;
 one-off cost is reported as ``prefill_s``), then ``--steps`` steps per signal are timed
 after one warm-up step and the median is taken. One more step per signal runs under
 ``torch.utils.flop_counter.FlopCounterMode``; the FLOP floor is those FLOPs at this
-machine's measured fp32 matmul rate, and ``ratio`` = median step time / floor. The
-paper's signal mix (3/4 translate) gives the mix line: sum over signals of p · s/step.
+machine's measured fp32 matmul rate, ``ratio`` = median step time / floor and
+``ratio_best`` = fastest step / floor (on a shared machine the fastest step is the one
+least slowed by other processes). The paper's signal mix (3/4 translate) gives the mix
+line: sum over signals of p · s/step.
 """
 from __future__ import annotations
 
@@ -78,17 +80,21 @@ def bench_model(name: str, path: str, dataset, source: str, args, rate: float) -
             r = time_signal(trainer, signal, args.steps)
             floor = r["flops"] / rate
             rows.append({"model": name, "signal": signal, **r, "samples_per_s": args.batch / r["s_per_step"],
-                         "gflop": r["flops"] / 1e9, "floor_s": floor, "ratio": r["s_per_step"] / floor})
+                         "gflop": r["flops"] / 1e9, "floor_s": floor, "ratio": r["s_per_step"] / floor,
+                         "ratio_best": r["s_per_step_min"] / floor})
             print_table([rows[-1]], COLUMNS)
-        step = sum(mix[r["signal"]] * r["s_per_step"] for r in rows)
-        flops = sum(mix[r["signal"]] * r["flops"] for r in rows)
-        rows.append({"model": name, "signal": "paper mix", "s_per_step": step, "samples_per_s": args.batch / step,
-                     "gflop": flops / 1e9, "floor_s": flops / rate, "ratio": step * rate / flops})
+        mixed = lambda key: sum(mix[r["signal"]] * r[key] for r in rows)  # noqa: E731
+        step, flops = mixed("s_per_step"), mixed("flops")
+        rows.append({"model": name, "signal": "paper mix", "s_per_step": step, "s_per_step_min": mixed("s_per_step_min"),
+                     "cpu_s_per_step": mixed("cpu_s_per_step"), "samples_per_s": args.batch / step,
+                     "gflop": flops / 1e9, "floor_s": flops / rate, "ratio": step * rate / flops,
+                     "ratio_best": mixed("s_per_step_min") * rate / flops})
         return {"model": name, "path": path, "load_s": load_s, "prefill_s": fill_s,
                 "cache_entries": len(trainer.cache.entries) if trainer.cache is not None else 0, "rows": rows}
 
 
-COLUMNS = ["model", "signal", "s_per_step", "cpu_s_per_step", "samples_per_s", "gflop", "floor_s", "ratio"]
+COLUMNS = ["model", "signal", "s_per_step", "s_per_step_min", "cpu_s_per_step", "samples_per_s", "gflop", "floor_s",
+           "ratio", "ratio_best"]
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -41,9 +41,23 @@ class ActionBatch:
 
 
 # Sequences are encoded in groups of similar length (lengths rounded up to a multiple of
-# this many steps), each padded only to its own longest member: CLANT's lengths
-# {40, 50, 60, 85} give 3 groups and 3 % padded steps instead of 34 % for one batch-wide pad.
+# LENGTH_BUCKET steps), each padded only to its own longest member: a CLANT batch of 64
+# (lengths 40, 50, 60, 85) gives 3 groups and 3 % padded steps instead of 34 %. Each group
+# is a chain of sequential LSTM steps whatever its size, so a group is only split off once
+# it has MIN_GROUP rows; fewer rows run together (translate's few distinct inputs).
 LENGTH_BUCKET = 16
+MIN_GROUP = 16
+
+
+def _length_groups(lengths: list[int]) -> list[list[int]]:
+    """Row indices grouped by length bucket, shortest first; small groups join the next."""
+    bucket = lambda i: (lengths[i] + LENGTH_BUCKET - 1) // LENGTH_BUCKET  # noqa: E731
+    groups: list[list[int]] = [[]]
+    for i in sorted(range(len(lengths)), key=lengths.__getitem__):
+        if len(groups[-1]) >= MIN_GROUP and bucket(i) != bucket(groups[-1][-1]):
+            groups.append([])
+        groups[-1].append(i)
+    return groups
 
 
 class ActionEncoder(nn.Module):
@@ -76,9 +90,8 @@ class ActionEncoder(nn.Module):
             first = first.scatter_reduce(0, inverse, torch.arange(b, device=features.device), "amin")
             return self.forward(features[first], lengths[first])[inverse]
         out = features.new_zeros(b, t, self.output_size)
-        buckets = (lengths + LENGTH_BUCKET - 1) // LENGTH_BUCKET
-        for bucket in buckets.unique().tolist():
-            idx = (buckets == bucket).nonzero()[:, 0]
+        for rows in _length_groups(lengths.tolist()):
+            idx = torch.tensor(rows, device=features.device)
             n = int(lengths[idx].max())
             out = out.index_put((idx,), F.pad(self._encode(features[idx, :n], lengths[idx]), (0, 0, 0, t - n)))
         return out  # (B, T, 2H), zeros at padded steps

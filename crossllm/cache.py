@@ -26,10 +26,17 @@ from .text import TextBatch
 
 
 def weights_digest(module: torch.nn.Module) -> str:
-    """A hash of every parameter's name, dtype, shape and bytes (about 1 s per GB)."""
+    """A hash of every tensor's name, dtype, shape and bytes (about 1 s per GB; a tensor
+    shared under several names, like tied embeddings, is read once)."""
     h = hashlib.blake2b(digest_size=16)
+    seen: dict[tuple[int, tuple[int, ...]], str] = {}
     for name, p in module.state_dict().items():
         h.update(f"{name}:{p.dtype}:{tuple(p.shape)}".encode())
+        ident = (p.data_ptr(), tuple(p.shape))
+        if ident in seen:
+            h.update(seen[ident].encode())
+            continue
+        seen[ident] = name
         h.update(p.detach().contiguous().cpu().reshape(-1).view(torch.uint8).numpy())
     return h.hexdigest()
 

@@ -7,7 +7,7 @@ import torch
 from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
 
 from crossllm import CrossModel
-from crossllm.action import ActionDecoder, ActionEncoder
+from crossllm.action import ActionDecoder, ActionEncoder, _length_groups
 from crossllm.cache import LowerCache
 from crossllm.cmt import CrossmodalTransformer
 from crossllm.config import load_config
@@ -96,9 +96,10 @@ def _packed_reference(enc: ActionEncoder, x, lengths):
 def test_action_encoder_equals_packed_lstm_with_duplicates_and_mixed_lengths():
     torch.manual_seed(0)
     enc = ActionEncoder(6, 8, 2)
-    lengths = torch.tensor([3, 17, 40, 17, 2, 40, 25])
-    x = torch.randn(7, 40, 6) * (torch.arange(40)[None, :, None] < lengths[:, None, None])
+    lengths = torch.tensor([3, 17, 40, 17, 2, 40, 25] * 6)
+    x = torch.randn(42, 40, 6) * (torch.arange(40)[None, :, None] < lengths[:, None, None])
     x[3], x[5] = x[1], x[2]  # duplicate rows are encoded once
+    assert len(_length_groups(lengths.tolist())) >= 2  # several length groups are exercised
     grads = []
     for f in (lambda: _packed_reference(enc, x, lengths), lambda: enc(x, lengths)):
         enc.zero_grad()

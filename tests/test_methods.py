@@ -149,6 +149,19 @@ def test_early_fusion_generation_agrees_with_forward(family, tiny_dir):
     assert not torch.allclose(m(text, action).logits, m(text, m.action_batch(other)).logits)
 
 
+@pytest.mark.parametrize("family", ["gpt2", "llama"])
+def test_early_fusion_keeps_the_decoder_attention_sink(family, tiny_dir):
+    """Decoder-only: the soft prompts follow the first token, so its split state (the attention
+    sink) is the frozen LLM's, while every later text position sees the action."""
+    m = EarlyFusionModel.from_pretrained(str(tiny_dir(family)), split=2).eval()
+    text = m.tokenize(PROMPTS)
+    with torch.no_grad():
+        out = m(text, m.rest_action(2), logits=False)
+    torch.testing.assert_close(out.hidden[:, 0], out.lower[:, 0], atol=1e-6, rtol=0)
+    later = text.attention_mask[:, 1:].bool()
+    assert ((out.hidden[:, 1:] - out.lower[:, 1:]).abs().amax(-1)[later] > 1e-4).all()
+
+
 def _tiny_run(model_dir, out, method, *extra):
     return load_config(None, [f"model.llm={model_dir}", "data.source=synthetic", "train.max_steps=20",
                               "train.batch_size=8", "train.lr=3e-3", f"out={out}", "train.device=cpu",
@@ -167,7 +180,7 @@ def test_every_method_trains_and_lowers_its_loss(method, family, tiny_dir, tmp_p
     for signal in before:
         assert after[signal]["loss"] < before[signal]["loss"], (signal, before[signal], after[signal])
     if method != "cmt":  # LoRA trained (B starts at zero) and the checkpoint rebuilds the method
-        assert any(float(p.abs().max()) > 0 for n, p in t.model.llm.named_parameters() if ".lora_B." in n)
+        assert any(float(p.detach().abs().max()) > 0 for n, p in t.model.llm.named_parameters() if ".lora_B." in n)
         r = CrossModel.from_pretrained(str(result.final_checkpoint))
         assert type(r) is type(t.model)
         for k, v in t.model.trainable_state_dict().items():

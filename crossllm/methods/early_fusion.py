@@ -1,14 +1,16 @@
 """``lora-early-fusion``: CrossT5's Fig. 1a baseline. No CMT; the action encoding becomes
-``lora.soft_prompts`` vectors placed before the language input embeddings (decoder-only:
-before the prompt; encoder-decoder: before the encoder input), and the whole LLM is
-adapted with LoRA. The action decoder reads the hidden states at the split layer (the
-output of block ``split - 1``, caught by a forward hook), mean-pooled over the soft
-prompts and the prompt tokens.
+``lora.soft_prompts`` vectors placed with the language input embeddings (encoder-decoder:
+before the encoder input; decoder-only: before the prompt, behind its first token, the
+attention sink, see ``_fuse``), and the whole LLM is adapted with LoRA. The action
+decoder reads the hidden states at the split layer (the output of block ``split - 1``,
+caught by a forward hook), mean-pooled over the soft prompts and the prompt tokens (a
+decoder's first token excepted) and layer-normed.
 
 For the h-vector language loss (translate with ``train.loss=mixed``) :meth:`lower` gives
 the frozen reference: the same split-layer states of the base LLM (LoRA disabled, no
 soft prompts), and ``CrossOutput.hidden`` the adapted model's states at the text
-positions, so the loss keeps the adapted lower stack close to the frozen one.
+positions, so the loss keeps the soft prompts and the adapted lower stack from changing
+what the frozen LLM computes for the text.
 """
 from __future__ import annotations
 
@@ -74,6 +76,8 @@ class EarlyFusionModel(LoRAMixin, CrossModel):
         embedding = self.llm.get_input_embeddings().weight
         self.fusion = SoftPrompts(self.action_encoder.output_size, h, self.config.lora.soft_prompts,
                                   float(embedding.detach().float().std()))
+        # raw LLM states (norm ~170 in SmolLM2) normalised, as the CMT's pooled output is
+        self.pool_norm = nn.LayerNorm(h)
         self.action_decoder = ActionDecoder(h, a.vision_dim, a.joint_dim, a.hidden, a.decoder_layers)
         self._attach_lora(self.matching_modules())  # the whole LLM
 
@@ -86,16 +90,23 @@ class EarlyFusionModel(LoRAMixin, CrossModel):
         return self.fusion(self.action_encoder(action.features, action.lengths), action.mask)
 
     def _fuse(self, text: TextBatch, soft: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """Insert the soft prompts right before each row's first real token (after any left
-        padding). Returns embeddings, attention mask, pooling mask (soft prompts + prompt) and
-        the index of each text token in the fused sequence."""
+        """Insert the soft prompts into each row (after any left padding): encoder-decoder, before
+        the first token; decoder-only, after it. Returns embeddings, attention mask, pooling mask
+        (soft prompts + prompt) and the index of each text token in the fused sequence.
+
+        Why after the first token in a decoder: the first position is the model's attention sink
+        (the BOS where the tokenizer adds one). SmolLM2-135M's state there at block 15 has norm
+        ~23,000 against ~170 elsewhere; soft prompts in front would take it over and leave the first
+        text token without it, a difference the h-vector loss sees as MSE ~1e6 at that position and
+        cannot train away (docs/baselines.md)."""
         b, n = text.input_ids.shape
         p = soft.shape[1]
         embeds = self.llm.get_input_embeddings()(text.input_ids)
         lead = (text.attention_mask.cumsum(1) == 0).sum(1, keepdim=True)  # left padding per row
+        start = lead if self.is_encoder_decoder else lead + 1
         steps = torch.arange(n, device=embeds.device)[None]
-        text_at = steps + p * (steps >= lead)
-        soft_at = lead + torch.arange(p, device=embeds.device)[None]
+        text_at = steps + p * (steps >= start)
+        soft_at = start + torch.arange(p, device=embeds.device)[None]
         h = embeds.shape[-1]
         fused = embeds.new_zeros(b, n + p, h).scatter(1, text_at[..., None].expand(-1, -1, h), embeds)
         fused = fused.scatter(1, soft_at[..., None].expand(-1, -1, h), soft.to(embeds.dtype))
@@ -103,6 +114,8 @@ class EarlyFusionModel(LoRAMixin, CrossModel):
         mask = mask.scatter(1, soft_at, torch.ones_like(soft_at, dtype=mask.dtype))
         pool = text.prompt_mask.new_zeros(b, n + p).scatter(1, text_at, text.prompt_mask)
         pool = pool.scatter(1, soft_at, torch.ones_like(soft_at, dtype=pool.dtype))
+        if not self.is_encoder_decoder:  # the sink sees no action and would dominate the mean
+            pool = pool.scatter(1, lead, torch.zeros_like(lead, dtype=pool.dtype))
         return fused, mask, pool, text_at
 
     def _run(self, embeds: Tensor, mask: Tensor, labels: Tensor | None, logits: bool) -> tuple[Tensor, Tensor | None]:
@@ -137,7 +150,7 @@ class EarlyFusionModel(LoRAMixin, CrossModel):
             out_logits = out_logits.gather(1, text_at[..., None].expand(-1, -1, out_logits.shape[-1]))
         hidden = states.gather(1, text_at[..., None].expand(-1, -1, states.shape[-1]))
         w = pool.unsqueeze(-1).to(states.dtype)
-        pooled = (states * w).sum(1) / w.sum(1).clamp(min=1.0)
+        pooled = self.pool_norm((states * w).sum(1) / w.sum(1).clamp(min=1.0))
         traj = None
         if joints:
             traj = self.action_decoder(pooled, action.first_joints, action.decoder_vision,
