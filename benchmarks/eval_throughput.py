@@ -26,7 +26,7 @@ from common import load_data, machine, model_dirs, peak_memory, print_table, wri
 MODES = {  # name: (batched, use_cache, slow)
     "batched, KV cache": (True, True, False),
     "batched, no cache": (True, False, True),
-    "one by one, KV cache": (False, True, False),
+    "one by one, KV cache": (False, True, True),
     "one by one, no cache": (False, False, True),
 }
 
@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--models", default="t5-small", help="comma-separated: t5-small, tiny-t5, smollm2")
     ap.add_argument("--samples", type=int, default=64)
-    ap.add_argument("--slow-samples", type=int, default=4, help="prompts for the uncached modes")
+    ap.add_argument("--slow-samples", type=int, default=8, help="prompts for the slow modes (all but batched, cached)")
     ap.add_argument("--batch", type=int, default=64, help="prompts per generate call in the batched modes")
     ap.add_argument("--tokens", type=int, default=60)
     ap.add_argument("--threads", type=int, default=None)
