@@ -68,7 +68,7 @@ def bench_model(name: str, path: str, dataset, source: str, args, rate: float) -
 
     with tempfile.TemporaryDirectory() as out:
         overrides = [f"model.llm={path}", f"train.batch_size={args.batch}", "train.device=cpu", f"out={out}",
-                     f"data.source={source}", f"train.compile={str(args.compile).lower()}"] + args.set
+                     f"data.source={source}"] + args.set
         cfg = load_config(None, overrides)
         t0 = time.perf_counter()
         trainer = Trainer(cfg, dataset=dataset, progress=False)
@@ -85,8 +85,9 @@ def bench_model(name: str, path: str, dataset, source: str, args, rate: float) -
             print_table([rows[-1]], COLUMNS)
         mixed = lambda key: sum(mix[r["signal"]] * r[key] for r in rows)  # noqa: E731
         step, flops = mixed("s_per_step"), mixed("flops")
-        rows.append({"model": name, "signal": "paper mix", "s_per_step": step, "s_per_step_min": mixed("s_per_step_min"),
-                     "cpu_s_per_step": mixed("cpu_s_per_step"), "samples_per_s": args.batch / step,
+        rows.append({"model": name, "signal": "paper mix", "s_per_step": step,
+                     "s_per_step_min": mixed("s_per_step_min"), "cpu_s_per_step": mixed("cpu_s_per_step"),
+                     "samples_per_s": args.batch / step,
                      "gflop": flops / 1e9, "floor_s": flops / rate, "ratio": step * rate / flops,
                      "ratio_best": mixed("s_per_step_min") * rate / flops})
         return {"model": name, "path": path, "load_s": load_s, "prefill_s": fill_s,
@@ -103,7 +104,6 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--steps", type=int, default=5, help="timed steps per signal (median reported)")
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
-    ap.add_argument("--compile", action="store_true", help="train.compile=true")
     ap.add_argument("--set", action="append", default=[], help="extra config override key=value (repeatable)")
     ap.add_argument("--work", default=str(Path(tempfile.gettempdir()) / "crossllm-bench"),
                     help="where the random-weight t5-small model is written (reused)")

@@ -183,7 +183,6 @@ class TrainConfig:
     device: str = "auto"
     mixed_precision: str = "no"  # no | bf16 | fp16 (accelerate)
     gradient_checkpointing: bool = False
-    compile: bool = False
 
     def validate(self) -> None:
         _check(self.epochs > 0, f"train.epochs must be > 0, got {self.epochs}")
