@@ -215,7 +215,6 @@ def test_shipped_compare_configs_load(name):
     assert len(budget) == 1  # equal budgets and seeds
 
 
-@pytest.mark.slow
 def test_compare_command_writes_table_json_and_chart(tiny_dir, tmp_path):
     from crossllm.compare import compare_command
 
