@@ -151,7 +151,7 @@ def read_meta(path: str | os.PathLike) -> dict[str, Any]:
     return meta
 
 
-def load_checkpoint(cls, path: str | os.PathLike, split: int | None = None, llm: str | None = None, **overrides):
+def load_checkpoint(path: str | os.PathLike, split: int | None = None, llm: str | None = None, **overrides):
     from .action_io import Normalizers
     from .loading import load_llm
 

@@ -81,7 +81,7 @@ class CrossModel(nn.Module):
         from .checkpoint import is_checkpoint, load_checkpoint
 
         if is_checkpoint(name_or_path):
-            return load_checkpoint(cls, name_or_path, split=split, **overrides)
+            return load_checkpoint(name_or_path, split=split, **overrides)
         data = {k: v for k, v in overrides.items() if k not in ("normalizers",)}
         data = {k: (dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v) for k, v in data.items()}
         config = from_dict(ModelConfig, {**data, "llm": name_or_path, "split": split})
