@@ -55,7 +55,10 @@ class _PositionTracker:
 
 class CrossModel(nn.Module):
     def __init__(self, llm: nn.Module, tokenizer, config: ModelConfig | None = None,
-                 resolved: ResolvedLLM | None = None, normalizers: Normalizers | None = None):
+                 resolved: ResolvedLLM | None = None, normalizers: Normalizers | None = None,
+                 seed: int | None = 0):
+        """``seed``: the new modules' initial weights come from ``torch.manual_seed(seed)`` in
+        a forked RNG, so they do not depend on what ran before (None: the global RNG)."""
         super().__init__()
         config = dataclasses.replace(config or ModelConfig())
         self.llm = llm
@@ -66,12 +69,19 @@ class CrossModel(nn.Module):
         self.config = config
         self.resolved = resolved
         self.normalizers = normalizers or Normalizers.identity(config.action.vision_dim, config.action.joint_dim)
-        a, c = config.action, config.cmt
+        with torch.random.fork_rng(devices=[]):
+            if seed is not None:
+                torch.manual_seed(seed)
+            self._build_modules()
+        self.llm.eval()
+
+    def _build_modules(self) -> None:
+        """The trainable parts; subclasses (crossllm.methods) add theirs here."""
+        a, c = self.config.action, self.config.cmt
         self.action_encoder = ActionEncoder(a.vision_dim + a.joint_dim, a.hidden, a.encoder_layers)
         self.cmt = CrossmodalTransformer(self.adapter.hidden_size, self.action_encoder.output_size, c.width,
                                          c.layers, c.heads, c.ff, c.dropout, c.residual_init)
         self.action_decoder = ActionDecoder(self.cmt.width, a.vision_dim, a.joint_dim, a.hidden, a.decoder_layers)
-        self.llm.eval()
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -82,7 +92,7 @@ class CrossModel(nn.Module):
 
         if is_checkpoint(name_or_path):
             return load_checkpoint(name_or_path, split=split, **overrides)
-        data = {k: v for k, v in overrides.items() if k not in ("normalizers",)}
+        data = {k: v for k, v in overrides.items() if k not in ("normalizers", "seed")}
         data = {k: (dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v) for k, v in data.items()}
         config = from_dict(ModelConfig, {**data, "llm": name_or_path, "split": split})
         config.validate()
@@ -91,7 +101,7 @@ class CrossModel(nn.Module):
             from .methods import method_class
 
             cls = method_class(config.method)
-        return cls(llm, tok, config, resolved, overrides.get("normalizers"))
+        return cls(llm, tok, config, resolved, overrides.get("normalizers"), seed=overrides.get("seed", 0))
 
     def save_pretrained(self, directory: str | Path) -> Path:
         """Write the trainable weights (safetensors) and a JSON config naming the base LLM."""

@@ -68,7 +68,7 @@ def build(cfg: RunConfig, dataset=None, model=None):
         norms = Normalizers.from_fitted(fit_normalizers(dataset, cfg.data.normalization), cfg.data.normalization)
         m = to_dict(cfg.model)
         llm, split = m.pop("llm"), m.pop("split")
-        model = CrossModel.from_pretrained(llm, split=split, normalizers=norms, **m)
+        model = CrossModel.from_pretrained(llm, split=split, normalizers=norms, seed=cfg.train.seed, **m)
     _fit_language_length(cfg, model)
     task = task_cls(cfg, dataset, model)
     return dataset, model, task

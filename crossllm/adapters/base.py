@@ -93,6 +93,14 @@ class SplitAdapter(ABC):
     def upper_logits(self, hidden: Tensor, attention_mask: Tensor, labels: Tensor | None = None) -> Tensor:
         """Logits of the stack above the split, given the (CMT-modified) hidden states."""
 
+    def query_norm(self, hidden: Tensor) -> Tensor:
+        """The hidden states at the split as the model's next block would read them (its
+        input norm). The CMT's language query reads this instead of the raw residual
+        stream, whose scale varies over positions by two orders of magnitude in decoder-only
+        models (SmolLM2 at block 15: |h| ~ 176 per token, ~22,500 at the attention sink).
+        Default: unchanged (the split is at an already normalised output)."""
+        return hidden
+
     # LoRA defaults for the baselines: names of the linear layers to adapt.
     lora_target_modules: ClassVar[tuple[str, ...]] = ()
 

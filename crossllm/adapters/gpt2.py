@@ -29,6 +29,9 @@ class GPT2Adapter(DecoderOnlyAdapter):
         out = self.blocks[index](hidden, None, ctx["mask"], position_ids=ctx["position_ids"], use_cache=False)
         return out[0] if isinstance(out, tuple) else out
 
+    def query_norm(self, hidden: Tensor) -> Tensor:
+        return self.blocks[self.split].ln_1(hidden)
+
     def head(self, hidden: Tensor) -> Tensor:
         return self.llm.lm_head(self.llm.transformer.ln_f(hidden))
 

@@ -35,6 +35,9 @@ class LlamaAdapter(DecoderOnlyAdapter):
                                  position_ids=ctx["position_ids"], cache=None, use_cache=False)
         return out[0] if isinstance(out, tuple) else out
 
+    def query_norm(self, hidden: Tensor) -> Tensor:
+        return self.blocks[self.split].input_layernorm(hidden)
+
     def head(self, hidden: Tensor) -> Tensor:
         return self.llm.lm_head(self.llm.model.norm(hidden))
 

@@ -31,6 +31,11 @@ class T5Adapter(EncoderDecoderAdapter):
             hidden = enc.dropout(enc.final_layer_norm(hidden))
         return hidden
 
+    def query_norm(self, hidden: Tensor) -> Tensor:
+        if self.split == self.num_blocks:  # the encoder output: already normalised
+            return hidden
+        return self.blocks[self.split].layer[0].layer_norm(hidden)
+
     def upper_module_prefixes(self) -> list[str]:
         upper = [f"encoder.block.{i}." for i in range(self.split, self.num_blocks)]
         return upper + ["decoder."]

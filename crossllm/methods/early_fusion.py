@@ -20,7 +20,7 @@ from typing import Iterator, Sequence
 import torch
 from torch import Tensor, nn
 
-from ..action import ActionBatch, ActionDecoder
+from ..action import ActionBatch, ActionDecoder, ActionEncoder
 from ..modeling import CrossModel, CrossOutput
 from ..text import TextBatch
 from .lora import LoRAMixin
@@ -68,11 +68,10 @@ class SoftPrompts(nn.Module):
 class EarlyFusionModel(LoRAMixin, CrossModel):
     method = "lora-early-fusion"
 
-    def __init__(self, llm, tokenizer, config=None, resolved=None, normalizers=None):
-        super().__init__(llm, tokenizer, config, resolved, normalizers)
+    def _build_modules(self) -> None:  # no CMT: the action enters as soft prompts
         self.config.method = self.method
-        del self.cmt  # built by CrossModel.__init__; early fusion has no CMT
         a, h = self.config.action, self.adapter.hidden_size
+        self.action_encoder = ActionEncoder(a.vision_dim + a.joint_dim, a.hidden, a.encoder_layers)
         embedding = self.llm.get_input_embeddings().weight
         self.fusion = SoftPrompts(self.action_encoder.output_size, h, self.config.lora.soft_prompts,
                                   float(embedding.detach().float().std()))

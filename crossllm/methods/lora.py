@@ -140,7 +140,7 @@ class CMTLoRAModel(LoRAMixin, CrossModel):
 
     method = "cmt-lora"
 
-    def __init__(self, llm, tokenizer, config=None, resolved=None, normalizers=None):
-        super().__init__(llm, tokenizer, config, resolved, normalizers)
+    def _build_modules(self) -> None:
         self.config.method = self.method
+        super()._build_modules()
         self._attach_lora(self.matching_modules(self.adapter.upper_module_prefixes()))
