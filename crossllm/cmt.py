@@ -11,11 +11,15 @@ Differences from the released code, each deliberate:
 - each modality has its own input LayerNorm (the original shared one between them);
 - with N > 1 layers every layer attends to the action (the original fed layer i's
   language-length output to layer i+1 as key/value); N = 1, the default, is identical;
-- the language output is residual, ``hidden + W·h``, with W zero-initialised by default.
+- the language output is residual, ``hidden + W·h``, with W zero-initialised by default;
+- the language query reads the split's states through the LLM's own next-block norm
+  (``cmt.query_norm``): a decoder-only residual stream is unnormalised, and its scale
+  differs by two orders of magnitude between the attention-sink position and the rest.
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -115,8 +119,12 @@ class CrossmodalTransformer(nn.Module):
     """``forward(hidden, positions, memory, mask) -> (hidden + W·h, h)``; h feeds the action decoder."""
 
     def __init__(self, hidden_size: int, action_size: int, width: int | None = None, layers: int = 1,
-                 heads: int = 4, ff: int = 1024, dropout: float = 0.25, residual_init: str = "zero"):
+                 heads: int = 4, ff: int = 1024, dropout: float = 0.25, residual_init: str = "zero",
+                 query_norm: Callable[[Tensor], Tensor] | None = None):
         super().__init__()
+        # the frozen LLM's own norm for the states at the split (SplitAdapter.query_norm); a
+        # plain function, not a submodule: its weights belong to the LLM and stay frozen
+        self.query_norm = query_norm
         width = width or hidden_size
         if width % heads:
             raise ValueError(f"CMT width {width} is not divisible by {heads} heads")
@@ -147,7 +155,8 @@ class CrossmodalTransformer(nn.Module):
         tokens = Tokens(torch.ones(hidden.shape[:2], dtype=torch.bool, device=hidden.device) if mask is None
                         else mask.bool())
         low = tokens.pack(hidden)
-        x = self.lang_norm(self.dropout(F.relu(self.lang_in(low.to(self.lang_in.weight.dtype)))))
+        query = low if self.query_norm is None else self.query_norm(low)
+        x = self.lang_norm(self.dropout(F.relu(self.lang_in(query.to(self.lang_in.weight.dtype)))))
         x = x + sinusoidal_positions(tokens.pack(positions), self.width).to(x.dtype)
         for layer, k, v in zip(self.layers, memory.keys, memory.values):
             x = layer(x, k, v, memory.mask, tokens)

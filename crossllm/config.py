@@ -31,6 +31,7 @@ class CMTConfig:
     ff: int = 1024
     dropout: float = 0.25
     residual_init: str = "zero"  # "zero": a fresh model is the unsplit LLM; "random": the paper's
+    query_norm: bool = True  # the query reads the split's states through the LLM's next-block norm
     max_positions: int = 4096
 
     def validate(self) -> None:
@@ -112,7 +113,7 @@ class DataConfig:
     split_scheme: str = "published"  # or "compositional"
     normalization: str = "train"  # statistics from "train" or "train+test" (the paper, leaks test data)
     replace_hyphens: bool = True  # "slide-to-left" -> "slide to left" (the original did this for T5)
-    max_language_tokens: int = 64  # longer inputs are truncated with a warning
+    max_language_tokens: int = 192  # longer inputs are truncated with a warning (chat-templated prompts are long)
     synthetic_seed: int = 0
 
     def validate(self) -> None:
@@ -140,6 +141,10 @@ class TaskConfig:
     signals: Optional[dict[str, float]] = None  # None: the preset's probabilities
     preset: str = "paper"
     translate_prefix: Optional[str] = None  # None: the family default ("translate English to German: " for T5)
+    chat_template: bool = True  # decoder-only: wrap translate prompts in the tokenizer's chat template, if any
+    # decoder-only, mixed loss: the translate h-vector MSE also covers the reference translation
+    # appended to the prompt, i.e. the positions generation will run the CMT on, not the prompt only
+    retention_continuation: bool = True
 
     def probabilities(self) -> dict[str, float]:
         probs = dict(self.signals) if self.signals is not None else dict(SIGNAL_PRESETS[self.preset])
@@ -166,6 +171,9 @@ class TrainConfig:
     max_steps: Optional[int] = None  # overrides epochs when set
     batch_size: int = 16
     lr: float = 1e-4
+    # learning-rate multipliers by parameter-name prefix, e.g. {action_encoder: 3.0, cmt.residual: 0.5};
+    # the longest matching prefix wins, the rest train at lr
+    lr_scale: Optional[dict[str, float]] = None
     weight_decay: float = 0.0
     warmup_steps: int = 0
     schedule: str = "constant"  # constant | cosine | linear
@@ -189,6 +197,7 @@ class TrainConfig:
         _check(self.max_steps is None or self.max_steps >= 1, "train.max_steps must be >= 1")
         _check(self.batch_size >= 1, f"train.batch_size must be >= 1, got {self.batch_size}")
         _check(self.lr > 0, f"train.lr must be > 0, got {self.lr}")
+        _check(all(v > 0 for v in (self.lr_scale or {}).values()), "train.lr_scale: multipliers must be > 0")
         _check(self.weight_decay >= 0, "train.weight_decay must be >= 0")
         _check(self.schedule in ("constant", "cosine", "linear"),
                f"train.schedule must be constant, cosine or linear, got {self.schedule!r}")

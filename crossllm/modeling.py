@@ -9,6 +9,7 @@ from typing import Any, Sequence
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from .action import ActionBatch, ActionDecoder, ActionEncoder
@@ -17,7 +18,7 @@ from .cmt import ActionMemory, CrossmodalTransformer
 from .config import ModelConfig, from_dict
 from .loading import ResolvedLLM, load_llm
 from .action_io import Normalizers
-from .text import TextBatch, encode
+from .text import IGNORE, TextBatch, encode
 
 
 @dataclass
@@ -26,7 +27,8 @@ class CrossOutput:
     hidden: Tensor  # after the CMT (what the upper stack reads)
     pooled: Tensor  # mean CMT output over the prompt: the action decoder's context
     joints: Tensor | None  # (B, T-1, J) predicted joints at steps 1..T-1
-    logits: Tensor | None
+    logits: Tensor | None  # (B, L, V); with ``logits="labelled"``: (N, V), one row per label
+    logit_labels: Tensor | None = None  # (N,) the labels of those rows
 
 
 class _PositionTracker:
@@ -80,7 +82,8 @@ class CrossModel(nn.Module):
         a, c = self.config.action, self.config.cmt
         self.action_encoder = ActionEncoder(a.vision_dim + a.joint_dim, a.hidden, a.encoder_layers)
         self.cmt = CrossmodalTransformer(self.adapter.hidden_size, self.action_encoder.output_size, c.width,
-                                         c.layers, c.heads, c.ff, c.dropout, c.residual_init)
+                                         c.layers, c.heads, c.ff, c.dropout, c.residual_init,
+                                         self.adapter.query_norm if c.query_norm else None)
         self.action_decoder = ActionDecoder(self.cmt.width, a.vision_dim, a.joint_dim, a.hidden, a.decoder_layers)
 
     # ------------------------------------------------------------------ construction
@@ -166,7 +169,9 @@ class CrossModel(nn.Module):
         return self.cmt.memory(enc, action.mask)
 
     def forward(self, text: TextBatch, action: ActionBatch, lower: Tensor | None = None,
-                logits: bool = True, joints: bool = True) -> CrossOutput:
+                logits: bool | str = True, joints: bool = True) -> CrossOutput:
+        """``logits``: True for all positions, False for none, ``"labelled"`` for the rows that
+        predict a label only (decoder-only models; training's cross-entropy needs no more)."""
         low = self.lower(text.input_ids, text.attention_mask) if lower is None else lower
         memory = self.action_memory(action)
         hidden, h = self.cmt(low, self.positions(text.attention_mask), memory, text.attention_mask)
@@ -182,6 +187,10 @@ class CrossModel(nn.Module):
             # then compute too (a log-softmax over the vocabulary that nothing reads)
             dec_ids = self.llm.prepare_decoder_input_ids_from_labels(labels=text.labels)
             out_logits = self.adapter.upper_logits(hidden, text.attention_mask, decoder_input_ids=dec_ids)
+        elif logits == "labelled" and text.labels is not None:  # position t predicts token t+1
+            rows = F.pad(text.labels[:, 1:] != IGNORE, (0, 1), value=False)
+            out_logits = self.adapter.upper_logits(hidden, text.attention_mask, rows=rows)
+            return CrossOutput(low, hidden, pooled, traj, out_logits, text.labels[:, 1:][rows[:, :-1]])
         elif logits and not self.is_encoder_decoder:
             out_logits = self.adapter.upper_logits(hidden, text.attention_mask)
         return CrossOutput(low, hidden, pooled, traj, out_logits)

@@ -10,7 +10,18 @@ from pathlib import Path
 
 import torch
 
-TINY_FAMILIES = ("t5", "mt5", "bart", "mbart", "gpt2", "llama", "mistral", "qwen2")
+TINY_FAMILIES = ("t5", "mt5", "bart", "mbart", "gpt2", "llama", "mistral", "qwen2", "gemma2", "gemma3_text")
+
+# Sliding-window attention in the tiny models: a window of 4 tokens, so that it changes the
+# output on the tests' prompts (10+ tokens). Gemma gets 6 blocks mixing sliding and full
+# attention, so that splits 2..4 have both kinds on both sides.
+TINY_SLIDING_WINDOW = 4
+TINY_LAYERS = {"gemma2": 6, "gemma3_text": 6}
+
+
+def tiny_layer_types(layers: int) -> list[str]:
+    """sliding, full, sliding, sliding, full, sliding, ... (every third block full)."""
+    return ["full_attention" if i % 3 == 1 else "sliding_attention" for i in range(layers)]
 
 _CORPUS = [
     "describe: execute: repeat action: repeat language: translate English to German:",
@@ -42,9 +53,10 @@ def build_tokenizer(encoder_decoder: bool, vocab_size: int = 320):
                                    unk_token="<unk>", bos_token="<s>")
 
 
-def tiny_config(family: str, vocab_size: int, hidden: int = 32, layers: int = 4):
+def tiny_config(family: str, vocab_size: int, hidden: int = 32, layers: int | None = None):
     import transformers as tf
 
+    layers = layers or TINY_LAYERS.get(family, 4)
     common = dict(vocab_size=vocab_size, pad_token_id=0, eos_token_id=1, bos_token_id=3)
     if family in ("t5", "mt5"):
         cls = tf.T5Config if family == "t5" else tf.MT5Config
@@ -59,14 +71,31 @@ def tiny_config(family: str, vocab_size: int, hidden: int = 32, layers: int = 4)
     if family == "gpt2":
         return tf.GPT2Config(n_embd=hidden, n_layer=layers, n_head=4, n_positions=128, resid_pdrop=0.0,
                              embd_pdrop=0.0, attn_pdrop=0.0, **common)
+    if family in ("gemma2", "gemma3_text"):
+        cls = tf.Gemma2Config if family == "gemma2" else tf.Gemma3TextConfig
+        # gemma2: keep its attention and final-logit softcapping (HF's defaults, 50 and 30)
+        extra = {} if family == "gemma2" else dict(rope_parameters={
+            "full_attention": {"rope_type": "default", "rope_theta": 10_000.0},
+            "sliding_attention": {"rope_type": "default", "rope_theta": 100.0}})  # two tables that differ
+        return cls(hidden_size=hidden, intermediate_size=2 * hidden, num_hidden_layers=layers, num_attention_heads=4,
+                   num_key_value_heads=2, head_dim=hidden // 4, query_pre_attn_scalar=hidden // 4,
+                   max_position_embeddings=128, sliding_window=TINY_SLIDING_WINDOW,
+                   layer_types=tiny_layer_types(layers), tie_word_embeddings=True, **extra, **common)
     cls = {"llama": tf.LlamaConfig, "mistral": tf.MistralConfig, "qwen2": tf.Qwen2Config}[family]
-    extra = {"sliding_window": None} if family in ("mistral", "qwen2") else {}
+    extra = {}
+    if family == "mistral":  # every block slides
+        extra = {"sliding_window": TINY_SLIDING_WINDOW}
+    elif family == "qwen2":  # sliding and full blocks mixed
+        extra = {"use_sliding_window": True, "sliding_window": TINY_SLIDING_WINDOW,
+                 "layer_types": tiny_layer_types(layers)}
     return cls(hidden_size=hidden, intermediate_size=2 * hidden, num_hidden_layers=layers, num_attention_heads=4,
                num_key_value_heads=2, max_position_embeddings=128, tie_word_embeddings=True, **extra, **common)
 
 
-def build_tiny_llm(family: str, directory: str | Path, hidden: int = 32, layers: int = 4, seed: int = 0) -> Path:
-    """Write a tiny random-weight model of ``family`` to ``directory`` and return the path."""
+def build_tiny_llm(family: str, directory: str | Path, hidden: int = 32, layers: int | None = None,
+                   seed: int = 0) -> Path:
+    """Write a tiny random-weight model of ``family`` to ``directory`` and return the path
+    (``layers``: 4 blocks per stack, 6 for Gemma, unless given)."""
     import transformers as tf
 
     if family not in TINY_FAMILIES:

@@ -4,6 +4,8 @@ Encoder-decoder: the prompt goes to the encoder (the tokenizer appends EOS), the
 to the decoder as labels; padding labels are -100. Decoder-only: one sequence
 ``prompt + target + EOS``; only the target part is labelled, and a ``prompt_mask`` marks
 the prompt so that pooling for the action decoder sees what it will see at inference.
+A decoder-only target gets a leading space where the prompt does not end in one
+(:func:`spaced_target`).
 """
 from __future__ import annotations
 
@@ -61,6 +63,15 @@ def decoder_only_prompt_ids(tokenizer, prompts: list[str]) -> list[list[int]]:
     return [r[:-1] if (eos is not None and len(r) > 1 and r[-1] == eos) else r for r in rows]
 
 
+def spaced_target(prompt: str, target: str) -> str:
+    """A decoder-only target continues the prompt's text: after "describe:" it is " push red",
+    which byte-level BPE tokenises as the words the LLM knows (' push', ' red'), not as 'push'
+    glued to the colon. Decoded outputs are stripped, so the space never shows."""
+    if target and not target[0].isspace() and prompt and not prompt[-1].isspace():
+        return " " + target
+    return target
+
+
 def encode(tokenizer, prompts: list[str], targets: list[str] | None, encoder_decoder: bool,
            max_len: int | None = None, left_pad: bool = False) -> TextBatch:
     pad = tokenizer.pad_token_id
@@ -78,6 +89,7 @@ def encode(tokenizer, prompts: list[str], targets: list[str] | None, encoder_dec
     if targets is None:
         rows, label_rows = prompt_rows, [[IGNORE] * len(r) for r in prompt_rows]
     else:
+        targets = [spaced_target(p, t) for p, t in zip(prompts, targets)]
         tgt = [t + [eos] for t in _truncate(_ids(tokenizer, targets, special=False), max_len, "target")]
         rows = [p + t for p, t in zip(prompt_rows, tgt)]
         label_rows = [[IGNORE] * len(p) + t for p, t in zip(prompt_rows, tgt)]

@@ -139,8 +139,8 @@ class Trainer:
         self.n_train = len(self.task.samples("train"))
         self.steps_per_epoch = max(1, math.ceil(self.n_train / tc.batch_size))
         self.total_steps = tc.max_steps or max(1, math.ceil(tc.epochs * self.steps_per_epoch))
-        params = [p for p in self.model.parameters() if p.requires_grad]
-        self.optimizer = torch.optim.AdamW(params, lr=tc.lr, weight_decay=tc.weight_decay)
+        self.optimizer = torch.optim.AdamW(param_groups(self.model, tc.lr_scale), lr=tc.lr,
+                                           weight_decay=tc.weight_decay)
         self.forward, self.optimizer = self.accelerator.prepare(self.model, self.optimizer)
         self.cache = LowerCache(self.model, tc.cache_dir) if tc.cache_lower else None
         self.gen = torch.Generator().manual_seed(tc.seed)
@@ -173,7 +173,7 @@ class Trainer:
         tc = self.cfg.train
         signal, idx = self._next_batch()
         for g in self.optimizer.param_groups:
-            g["lr"] = tc.lr * _lr_factor(tc, self.step, self.total_steps)
+            g["lr"] = tc.lr * g["scale"] * _lr_factor(tc, self.step, self.total_steps)
         self.model.train()
         # Every rank builds the whole global batch (same description draws, same generator
         # state as one process) and keeps its rows: ranks never drift apart in what they sample.
@@ -197,7 +197,7 @@ class Trainer:
         self.optimizer.step()
         self.step += 1
         return {"step": self.step, "epoch": round(self.epoch, 4), "signal": signal, **parts,
-                "lr": self.optimizer.param_groups[0]["lr"]}
+                "lr": tc.lr * _lr_factor(tc, self.step - 1, self.total_steps)}
 
     @torch.no_grad()
     def evaluate_losses(self, split: str = "test", max_samples: int = 64) -> dict[str, dict[str, float]]:
@@ -323,6 +323,23 @@ def train(cfg: RunConfig, resume: bool = False, progress: bool = True, dataset=N
 
 
 # -------------------------------------------------------------------- helpers
+
+def param_groups(model, scales: dict[str, float] | None) -> list[dict]:
+    """Trainable parameters grouped by ``train.lr_scale`` (longest matching name prefix)."""
+    scales = scales or {}
+    names = [n for n, p in model.named_parameters() if p.requires_grad]
+    unused = [k for k in scales if not any(n.startswith(k) for n in names)]
+    if unused:
+        roots = sorted({n.split(".")[0] for n in names})
+        raise ConfigError(f"train.lr_scale: no trainable parameter starts with {unused}; "
+                          f"trainable parameters start with {', '.join(roots)}")
+    groups: dict[float, list] = {}
+    for n, p in model.named_parameters():
+        if p.requires_grad:
+            match = max((k for k in scales if n.startswith(k)), key=len, default=None)
+            groups.setdefault(scales[match] if match else 1.0, []).append(p)
+    return [{"params": ps, "scale": s} for s, ps in groups.items()]
+
 
 def shard_batch(batch, rank: int, world: int):
     """Rows ``rank, rank + world, ...`` of every list and tensor of a (nested) batch dataclass."""

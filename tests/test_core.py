@@ -14,7 +14,10 @@ PROMPTS = ["describe: push red", "translate English to German: the robot pushes 
 
 
 def _splits(family: str) -> list[int]:
-    # tiny models have 4 blocks: enc-dec 1..4 (4 = boundary), decoder-only 1..3
+    # tiny models have 4 blocks: enc-dec 1..4 (4 = boundary), decoder-only 1..3; Gemma 6 blocks
+    # (sliding and full attention on both sides of splits 2..4; the prompts are longer than the window)
+    if family in ("gemma2", "gemma3_text"):
+        return [1, 2, 3, 4, 5]
     return [1, 2, 4] if family in ("t5", "mt5", "bart", "mbart") else [1, 2, 3]
 
 

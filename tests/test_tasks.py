@@ -118,7 +118,11 @@ def test_decoder_only_labels_cover_only_the_target(tiny_dir):
         prompt_len = int(t.prompt_mask[row].sum())
         assert labelled.min() == prompt_len and labelled.max() == n - 1  # target + EOS, nothing else
         assert t.input_ids[row, n - 1] == model.tokenizer.eos_token_id
-    assert model.tokenizer.decode(t.input_ids[0][t.labels[0] != -100], skip_special_tokens=True) == "push red"
+    # the target continues the prompt's text with a space (" push red"), as the LLM would write it
+    assert model.tokenizer.decode(t.input_ids[0][t.labels[0] != -100], skip_special_tokens=True) == " push red"
+    spaced = model.tokenize(["describe: "], ["push red"])  # a prompt ending in a space gets none added
+    assert model.tokenizer.decode(spaced.input_ids[0][spaced.labels[0] != -100],
+                                  skip_special_tokens=True) == "push red"
 
 
 def test_unknown_signal_and_task_are_clear_errors(setup):

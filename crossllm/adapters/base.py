@@ -90,7 +90,7 @@ class SplitAdapter(ABC):
         """Hidden states at the split, (B, L, H)."""
 
     @abstractmethod
-    def upper_logits(self, hidden: Tensor, attention_mask: Tensor, labels: Tensor | None = None) -> Tensor:
+    def upper_logits(self, hidden: Tensor, attention_mask: Tensor, **kwargs) -> Tensor:
         """Logits of the stack above the split, given the (CMT-modified) hidden states."""
 
     def query_norm(self, hidden: Tensor) -> Tensor:
@@ -139,12 +139,11 @@ class EncoderDecoderAdapter(SplitAdapter):
             return hidden
         return self.encoder_part(hidden, None, attention_mask, self.split, self.num_blocks, finish=True)
 
-    def upper_logits(self, hidden: Tensor, attention_mask: Tensor, labels: Tensor | None = None,
-                     decoder_input_ids: Tensor | None = None) -> Tensor:
+    def upper_logits(self, hidden: Tensor, attention_mask: Tensor, decoder_input_ids: Tensor | None = None) -> Tensor:
         from transformers.modeling_outputs import BaseModelOutput
 
         enc = BaseModelOutput(last_hidden_state=self.encoder_output(hidden, attention_mask))
-        out = self.llm(encoder_outputs=enc, attention_mask=attention_mask, labels=labels,
+        out = self.llm(encoder_outputs=enc, attention_mask=attention_mask,
                        decoder_input_ids=decoder_input_ids, use_cache=False)
         return out.logits
 
@@ -197,12 +196,15 @@ class DecoderOnlyAdapter(SplitAdapter):
             hidden = self.run_block(i, hidden, ctx)
         return hidden
 
-    def upper_logits(self, hidden: Tensor, attention_mask: Tensor, labels: Tensor | None = None) -> Tensor:
+    def upper_logits(self, hidden: Tensor, attention_mask: Tensor, rows: Tensor | None = None) -> Tensor:
+        """Logits (B, L, V), or (N, V) at the N positions where the (B, L) bool ``rows`` is set:
+        the head is the largest matmul of a small decoder-only model (SmolLM2: 49k x 576),
+        and training reads it only where a label is."""
         pos = self.positions(attention_mask)
         ctx = self.block_context(hidden, attention_mask, pos)
         for i in range(self.split, self.num_blocks):
             hidden = self.run_block(i, hidden, ctx)
-        return self.head(hidden)
+        return self.head(hidden if rows is None else hidden[rows])
 
     @contextmanager
     def inject(self, fn: Callable[[Tensor], Tensor]) -> Iterator[None]:

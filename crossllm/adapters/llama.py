@@ -24,7 +24,10 @@ class LlamaAdapter(DecoderOnlyAdapter):
         kw = dict(config=self.config, inputs_embeds=hidden, attention_mask=attention_mask,
                   cache=None, position_ids=position_ids)
         masks = {"full_attention": create_causal_mask(**kw)}
-        layer_types = getattr(self.config, "layer_types", None) or ["full_attention"] * self.num_blocks
+        layer_types = getattr(self.config, "layer_types", None)
+        if not layer_types:  # mistral has no layer_types: with a window set, every block slides (as in HF)
+            kind = "sliding_attention" if getattr(self.config, "sliding_window", None) else "full_attention"
+            layer_types = [kind] * self.num_blocks
         if "sliding_attention" in layer_types:
             masks["sliding_attention"] = create_sliding_window_causal_mask(**kw)
         rotary = self.llm.model.rotary_emb(hidden, position_ids=position_ids)

@@ -73,9 +73,10 @@ class Task(ABC):
         text = model.tokenize(batch.prompts, batch.targets, max_len=self.cfg.data.max_language_tokens)
         lower = lower_fn(text) if lower_fn is not None else None
         forward = forward or model
-        out = forward(text, batch.action.to(model.device), lower=lower, logits=batch.language_loss == "ce")
+        want = ("labelled" if not model.is_encoder_decoder else True) if batch.language_loss == "ce" else False
+        out = forward(text, batch.action.to(model.device), lower=lower, logits=want)
         if batch.language_loss == "ce":
-            l_lang = language_ce(out.logits, text.labels, model.is_encoder_decoder)
+            l_lang = language_ce(out.logits, text.labels, model.is_encoder_decoder, out.logit_labels)
         elif batch.language_loss == "mse":
             m = text.attention_mask.unsqueeze(-1).to(out.hidden.dtype)
             diff = (out.hidden - out.lower.detach()) ** 2 * m
@@ -102,8 +103,11 @@ class Task(ABC):
         return ((h - pad(target)) ** 2 * m).sum() / (m.sum() * h.shape[-1]).clamp(min=1)
 
 
-def language_ce(logits: Tensor, labels: Tensor, encoder_decoder: bool) -> Tensor:
-    """Mean cross-entropy over labelled tokens only (padding is IGNORE, never counted)."""
+def language_ce(logits: Tensor, labels: Tensor, encoder_decoder: bool, row_labels: Tensor | None = None) -> Tensor:
+    """Mean cross-entropy over labelled tokens only (padding is IGNORE, never counted).
+    ``row_labels``: ``logits`` are already the (N, V) labelled rows, with these labels."""
+    if row_labels is not None:
+        return F.cross_entropy(logits.float(), row_labels)
     if not encoder_decoder:  # causal LM: position t predicts token t+1
         logits, labels = logits[:, :-1], labels[:, 1:]
     return F.cross_entropy(logits.reshape(-1, logits.shape[-1]).float(), labels.reshape(-1), ignore_index=IGNORE)

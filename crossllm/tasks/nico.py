@@ -41,7 +41,8 @@ class NicoTask(Task):
             prompts = [translate_prompt(self.model, self.cfg.task, s.sentence) for s in samples]
             decoder = self.cfg.train.loss == "decoder"
             refs = [s.translation for s in samples]
-            return SignalBatch(signal, prompts, refs if decoder else None, action, target,
+            continuation = self.cfg.task.retention_continuation and not self.model.is_encoder_decoder
+            return SignalBatch(signal, prompts, refs if (decoder or continuation) else None, action, target,
                                "ce" if decoder else "mse", indices, refs)
         descriptions = [self.description(s, rng, variant) for s in samples]
         template = SIGNAL_PROMPTS[signal]

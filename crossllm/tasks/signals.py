@@ -16,6 +16,10 @@ TRANSLATE_PROMPTS = {
     "mt5": "translate English to German: {sentence}",
 }
 DEFAULT_TRANSLATE_PROMPT = "Translate English to German: {sentence}\nGerman:"
+# An instruct model asked through its chat template answers with one sentence and ends it;
+# asked with a raw prompt it rambles on to the token limit, and retention would be measured
+# on that tail.
+CHAT_TRANSLATE_PROMPT = "Translate English to German: {sentence}"
 
 SIGNAL_PROMPTS = {
     "describe": "describe:",
@@ -25,13 +29,24 @@ SIGNAL_PROMPTS = {
 }
 
 
+def uses_chat_template(model, task_cfg) -> bool:
+    return bool(task_cfg.chat_template and not model.is_encoder_decoder
+                and getattr(model.tokenizer, "chat_template", None))
+
+
 def translate_prompt(model, task_cfg, sentence: str) -> str:
+    chat = uses_chat_template(model, task_cfg)
     template = task_cfg.translate_prefix
     if template is None:
-        template = TRANSLATE_PROMPTS.get(model.config_model_type, DEFAULT_TRANSLATE_PROMPT)
+        template = CHAT_TRANSLATE_PROMPT if chat else TRANSLATE_PROMPTS.get(model.config_model_type,
+                                                                            DEFAULT_TRANSLATE_PROMPT)
     elif "{sentence}" not in template:
         template = template + "{sentence}"
-    return template.format(sentence=sentence)
+    text = template.format(sentence=sentence)
+    if chat:
+        text = model.tokenizer.apply_chat_template([{"role": "user", "content": text}], tokenize=False,
+                                                   add_generation_prompt=True)
+    return text
 
 
 def _normalised(model, samples) -> tuple[list[np.ndarray], list[np.ndarray]]:
