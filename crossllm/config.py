@@ -181,6 +181,7 @@ class TrainConfig:
     alpha: float = 1.0  # weight of the language loss
     beta: float = 1.0  # weight of the action loss
     eval_every: float = 0.0  # in epochs; 0: only at the end
+    probe_size: int = 16  # test samples of the action-pathway probe run at each eval (0: off; crossllm.diagnostics)
     save_every: float = 0.0  # in epochs; 0: only at the end
     keep_last: int = 3
     seed: int = 0
@@ -212,6 +213,7 @@ class TrainConfig:
         _check(self.grad_clip >= 0, f"train.grad_clip must be >= 0 (0: off), got {self.grad_clip}")
         _check(0 <= self.seed < 2**32, f"train.seed must be in [0, 2**32), got {self.seed}")  # numpy's range
         _check(self.log_every >= 1, "train.log_every must be >= 1")
+        _check(self.probe_size >= 0, f"train.probe_size must be >= 0 (0: off), got {self.probe_size}")
         _check(self.device in DEVICES, f"train.device must be one of {', '.join(DEVICES)}, got {self.device!r}")
 
 

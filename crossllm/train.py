@@ -23,6 +23,7 @@ import torch
 from .cache import LowerCache
 from .checkpoint import CONFIG_NAME, load_tensors, read_meta, save_checkpoint, verify
 from .config import RunConfig, to_dict
+from .diagnostics import ActionProbe
 from .errors import CheckpointError, ConfigError, CrossLLMError
 
 STATE_TENSORS = "training_state.safetensors"
@@ -148,6 +149,7 @@ class Trainer:
         self.pos = 0
         self.step = 0
         self.history: list[dict] = []
+        self.probe = ActionProbe(self.task, size=tc.probe_size) if tc.probe_size else None
 
     # ---------------------------------------------------------------- sampling
     def _next_batch(self) -> tuple[str, list[int]]:
@@ -241,6 +243,9 @@ class Trainer:
                 if self.step % eval_every == 0 or self.step == self.total_steps:
                     ev = self.evaluate_losses()
                     log.event({"step": self.step, "epoch": round(self.epoch, 4), "eval": ev})
+                    if self.probe is not None:
+                        log.event({"step": self.step, "epoch": round(self.epoch, 4),
+                                   "probe": self.probe(self.model, self.signals)})
                 if self.step % save_every == 0 or self.step == self.total_steps:
                     self.save()
         finally:
@@ -426,6 +431,16 @@ def _trim_metrics(path: Path, step: int) -> None:
     path.write_text("".join(keep))
 
 
+def _flatten(tree: dict, prefix: str = "") -> dict[str, float]:
+    out: dict[str, float] = {}
+    for k, v in tree.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}/"))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
 def _yaml(data: dict) -> str:
     import yaml
 
@@ -472,9 +487,9 @@ class _Logger:
         self.file.write(json.dumps(rec) + "\n")
         self.file.flush()
         if self.tb is not None:
-            for s, parts in rec["eval"].items():
-                for k, v in parts.items():
-                    self.tb.add_scalar(f"eval/{s}/{k}", v, rec["step"])
+            for kind in ("eval", "probe"):
+                for name, value in _flatten(rec.get(kind, {})).items():
+                    self.tb.add_scalar(f"{kind}/{name}", value, rec["step"])
 
     def close(self) -> None:
         if self.file:

@@ -5,7 +5,7 @@ import json
 import time
 from pathlib import Path
 
-from crossllm.evaluation.plots import plot_curves, plot_robustness, plot_trajectories
+from crossllm.evaluation.plots import plot_curves, plot_progress, plot_robustness, plot_trajectories
 from crossllm.evaluation.report import render_report
 from crossllm.evaluation.signals_eval import JUDGED_SIGNALS, SignalRun
 
@@ -33,6 +33,8 @@ def write_outputs(out: Path, metrics: dict, runs: dict[tuple[str, str], SignalRu
     files = []
     if len(metrics["checkpoints"]) > 1:
         files.append(plot_curves(metrics["checkpoints"], ev["signals"], ev["splits"], out / "curves.png").name)
+        plot_progress(metrics["checkpoints"], ev["splits"], out / "progress.png")
+        files.append("progress.png")
     for (signal, split), run in runs.items():
         if signal in JUDGED_SIGNALS:
             files.append(plot_trajectories(run, out / f"trajectories_{signal}_{split}.png", TRAJECTORY_SAMPLES).name)

@@ -53,6 +53,73 @@ def plot_curves(checkpoints: list[dict], signals: list[str], splits: list[str], 
     return path
 
 
+def _get(entry, *keys):
+    """entry[k1][k2]..., or None where a level is missing (a signal that was not evaluated)."""
+    for k in keys:
+        if not isinstance(entry, dict) or entry.get(k) is None:
+            return None
+        entry = entry[k]
+    return entry
+
+
+# progress.png: (series name, label, path into a checkpoint entry with {split} for the split)
+PROGRESS_SERIES: tuple[tuple[str, str, tuple[str, ...]], ...] = (
+    ("describe_accuracy_any_variant", "describe accuracy (any variant)",
+     ("describe", "{split}", "language", "sentence_accuracy_any_variant")),
+    ("describe_action_sensitivity", "describe action sensitivity",
+     ("describe", "{split}", "sensitivity", "action_sensitivity")),
+    ("execute_command_following", "execute command following",
+     ("execute", "{split}", "sensitivity", "command_following")),
+    ("translate_identical", "translate identical to unsplit LLM",
+     ("translate_retention", "{split}", "crossmodel_vs_unsplit", "exact_match")),
+    ("translate_bleu2", "translate BLEU-2 vs unsplit LLM / 100",
+     ("translate_retention", "{split}", "crossmodel_vs_unsplit", "bleu2", "corpus")),
+)
+
+
+def progress_series(checkpoints: list[dict], splits: list[str]) -> dict[str, dict[str, list]]:
+    """``{split: {"step": [...], name: [value per checkpoint]}}`` for the PROGRESS_SERIES that
+    were measured (all on a 0-1 scale; BLEU-2 is divided by 100)."""
+    steps = [c["step"] if c["step"] is not None else i for i, c in enumerate(checkpoints)]
+    out: dict[str, dict[str, list]] = {}
+    for split in splits:
+        series: dict[str, list] = {"step": steps}
+        for name, _, path in PROGRESS_SERIES:
+            keys = [split if k == "{split}" else k for k in path]
+            values = [_get(c, *keys) for c in checkpoints]
+            if any(v is not None for v in values):
+                series[name] = [None if v is None else (v / 100.0 if name == "translate_bleu2" else float(v))
+                                for v in values]
+        out[split] = series
+    return out
+
+
+def plot_progress(checkpoints: list[dict], splits: list[str], path: Path) -> dict[str, dict[str, list]]:
+    """Describe accuracy (any variant), action sensitivity and translate retention over training
+    steps, one panel per split. Returns what was drawn, read back from the figure's lines:
+    ``{split: {series name: [(step, value), ...]}}`` (unmeasured points are not drawn)."""
+    series = progress_series(checkpoints, splits)
+    labels = {name: label for name, label, _ in PROGRESS_SERIES}
+    drawn: dict[str, dict[str, list]] = {}
+    fig, axes = plt.subplots(1, len(splits), figsize=(5.2 * len(splits), 3.8), squeeze=False)
+    for ax, split in zip(axes[0], splits):
+        data, drawn[split] = series[split], {}
+        for k, (name, values) in enumerate((n, v) for n, v in data.items() if n != "step"):
+            pts = [(s, v) for s, v in zip(data["step"], values) if v is not None]
+            (line,) = ax.plot([s for s, _ in pts], [v for _, v in pts], marker="o", color=f"C{k}",
+                              ls="--" if name == "translate_bleu2" else "-", label=labels[name])
+            drawn[split][name] = [(float(x), float(y)) for x, y in zip(line.get_xdata(), line.get_ydata())]
+        ax.set_title(split, fontsize=9)
+        ax.set_xlabel("step")
+        ax.set_ylabel("share (BLEU-2 / 100)")
+        ax.set_ylim(-0.03, 1.03)
+        ax.legend(fontsize=6)
+    fig.subplots_adjust(left=0.1 / len(splits) + 0.03, right=0.98, top=0.92, bottom=0.13, wspace=0.2)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return drawn
+
+
 def plot_trajectories(run: SignalRun, path: Path, samples: int = 3) -> Path:
     """Generated (solid) vs target (dashed) joint angles for the first few samples of a run:
     one panel per sample and arm, one colour per joint."""

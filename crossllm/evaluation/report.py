@@ -27,13 +27,17 @@ def _cell(value) -> str:
 
 def _signal_row(signal: str, m: dict) -> list[str]:
     lang, act, judge = m.get("language") or {}, m["action"], m.get("judge") or {}
+    sens = m.get("sensitivity") or {}
     text = lang.get("target") == "text"
     bleu = lang.get("bleu2") or {}
+    distinct = sens.get("distinct_outputs")
     return [signal, m["n"], _fmt(lang.get("sentence_accuracy"), SHARE) if text else "-",
             _fmt(lang.get("sentence_accuracy_any_variant"), SHARE), _fmt(bleu.get("corpus")),
             _fmt(bleu.get("sentence_mean")), _fmt(lang.get("empty_share"), SHARE), _fmt(act["nrmse"]),
             _fmt(act["nrmse_padded"]), _fmt(judge.get("action_ok"), SHARE), _fmt(judge.get("successful"), SHARE),
-            _fmt(judge.get("perfect"), SHARE)]
+            _fmt(judge.get("perfect"), SHARE), _fmt(sens.get("action_sensitivity"), SHARE),
+            "-" if distinct is None else str(distinct), _fmt(sens.get("command_following"), SHARE),
+            _fmt(sens.get("trajectory_change"))]
 
 
 def _curve_cell(m: dict) -> str:
@@ -66,10 +70,16 @@ def render_report(metrics: dict, files: list[str], examples: dict[tuple[str, str
         f"`{tr['llm']}`", tr["method"], tr["split"], tr["step"], _fmt(tr["epoch"]), tr["batch_size"],
         tr["train_samples"], tr["samples_seen"], _fmt(tr["wall_time_s"])]]) + [""]
     header = ["signal", "n", "accuracy %", "any variant %", "BLEU-2 corpus", "BLEU-2 sent.", "empty %",
-              "NRMSE %", "NRMSE padded %", "action ok %", "successful %", "perfect %"]
+              "NRMSE %", "NRMSE padded %", "action ok %", "successful %", "perfect %", "action sensitivity %",
+              "distinct outputs", "command following %", "trajectory change %"]
     for split in ev["splits"]:
         out += [f"## Signals ({split})", ""]
         out += _table(header, [_signal_row(s, metrics[s][split]) for s in ev["signals"]]) + [""]
+        out += ["Action sensitivity (describe, repeat action): share of outputs that change when the action "
+                "input is swapped with a partner sample's; distinct outputs: different texts over the split. "
+                "Command following (execute): share of trajectories that follow a swapped command; trajectory "
+                "change: NRMSE % between the trajectories for the own and the swapped command. "
+                "Execute / repeat action generate 2 tokens only (enough to tell empty from non-empty).", ""]
     if metrics.get("translate_retention"):
         rows = []
         for split, r in metrics["translate_retention"].items():

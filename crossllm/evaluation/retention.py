@@ -15,6 +15,7 @@ from tqdm.auto import tqdm
 
 from crossllm.evaluation.common import chunks
 from crossllm.evaluation.metrics import bleu2, exact_match
+from crossllm.evaluation.signals_eval import length_order, stop_kwargs
 
 
 @torch.no_grad()
@@ -26,7 +27,7 @@ def generate_unsplit(model, prompts: Sequence[str], max_new_tokens: int) -> list
     with off:
         ids = model.llm.generate(input_ids=text.input_ids, attention_mask=text.attention_mask,
                                  max_new_tokens=max_new_tokens, num_beams=1, do_sample=False,
-                                 pad_token_id=model.tokenizer.pad_token_id)
+                                 pad_token_id=model.tokenizer.pad_token_id, **stop_kwargs(model))
     if not model.is_encoder_decoder:  # decoder-only generate returns prompt + continuation
         ids = ids[:, text.input_ids.shape[1]:]
     return [s.strip() for s in model.tokenizer.batch_decode(ids, skip_special_tokens=True)]
@@ -34,9 +35,13 @@ def generate_unsplit(model, prompts: Sequence[str], max_new_tokens: int) -> list
 
 def generate_unsplit_batched(model, prompts: Sequence[str], max_new_tokens: int, batch_size: int,
                              progress: bool = True, desc: str = "unsplit LLM") -> list[str]:
-    out: list[str] = []
-    for batch in tqdm(list(chunks(list(prompts), batch_size)), desc=desc, disable=not progress, leave=False):
-        out += generate_unsplit(model, batch, max_new_tokens)
+    """``generate_unsplit`` in batches of similar prompt length; outputs in the order of ``prompts``."""
+    prompts = list(prompts)
+    out: list[str] = [""] * len(prompts)
+    for rows in tqdm(list(chunks(length_order(model, prompts), batch_size)), desc=desc, disable=not progress,
+                     leave=False):
+        for r, text in zip(rows, generate_unsplit(model, [prompts[r] for r in rows], max_new_tokens)):
+            out[r] = text
     return out
 
 

@@ -98,8 +98,12 @@ def render(pattern: str, verb: str, colour: str, replace_hyphens: bool = True) -
 
 def evaluate_robustness(model, task, split: str, indices: list[int], patterns: list[str],
                         value_range: tuple[float, float], judge, batch_size: int,
-                        progress: bool = True) -> dict:
-    """``{"baseline": metrics, "patterns": {pattern: metrics}}`` for the execute signal."""
+                        progress: bool = True, execute_run=None) -> dict:
+    """``{"baseline": metrics, "patterns": {pattern: metrics}}`` for the execute signal.
+
+    Only trajectories are computed (``model.act``): no text is generated, as none is scored.
+    ``execute_run``: the execute signal's run on the same samples; where its prompts are the
+    baseline pattern's, its trajectories are reused instead of computing them again."""
     if "execute" not in getattr(task, "signals", ()):
         raise EvaluationError(f"--robustness needs a task with the 'execute' signal; task {task.name!r} has "
                               f"{', '.join(task.signals)}")
@@ -113,8 +117,11 @@ def evaluate_robustness(model, task, split: str, indices: list[int], patterns: l
         def prompts(batch_samples, _original):
             return [template.format(description=render(pattern, s.verb, s.colour, replace)) for s in batch_samples]
 
-        run = run_signal(model, task, "execute", split, indices, batch_size, language=False,
-                         prompt_fn=prompts, progress=progress, desc=f"robustness/{split}")
+        run = execute_run
+        if (run is None or pattern != BASELINE_PATTERN or list(run.indices) != list(indices)
+                or run.prompts != prompts([samples[i] for i in indices], None)):
+            run = run_signal(model, task, "execute", split, indices, batch_size, language=False,
+                             prompt_fn=prompts, progress=progress, desc=f"robustness/{split}")
         first = samples[indices[0]]
         result = {"example": render(pattern, first.verb, first.colour, replace), "n": len(indices),
                   **action_metrics(run.predicted, run.target, value_range)}

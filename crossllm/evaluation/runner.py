@@ -19,9 +19,10 @@ from crossllm.evaluation.checkpoints import (find_checkpoints, load_weights, run
 from crossllm.evaluation.common import EvaluationError, joint_range, parse_split, select_indices
 from crossllm.evaluation.retention import generate_unsplit_batched, retention_metrics
 from crossllm.evaluation.robustness import evaluate_robustness, load_patterns
+from crossllm.evaluation.sensitivity import COMMAND_SIGNALS, TEXT_SIGNALS, command_sensitivity, text_sensitivity
 from crossllm.evaluation.signals_eval import SignalRun, make_judge, max_new_tokens_for, run_signal, score_signal
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 
 @dataclass
@@ -69,21 +70,36 @@ class Evaluator:
                                  token_cap=self.token_cap, progress=self.progress)
                 result.runs[(signal, split)] = run
                 scores[signal][split] = score_signal(run, self.task, self.ranges[split], self.judge)
+                sens = self._sensitivity(model, run, split)
+                if sens is not None:
+                    scores[signal][split]["sensitivity"] = sens
         scores["translate_retention"] = self._retention(model, result.runs) if "translate" in self.signals else None
         scores["robustness"] = None
         if self.robustness:
             scores["robustness"] = {
                 split: evaluate_robustness(model, self.task, split, self.indices[split], self.patterns,
-                                           self.ranges[split], self.judge, self.batch_size, self.progress)
+                                           self.ranges[split], self.judge, self.batch_size, self.progress,
+                                           execute_run=result.runs.get(("execute", split)))
                 for split in self.splits}
         return result
+
+    def _sensitivity(self, model, run: SignalRun, split: str) -> dict | None:
+        """Action sensitivity of describe / repeat action (text) and execute (trajectory),
+        reusing the run's own outputs: only the swapped pass is extra."""
+        if run.signal in TEXT_SIGNALS and run.outputs is not None:
+            return text_sensitivity(model, self.task, run.signal, split, run.indices, self.batch_size,
+                                    outputs=run.outputs, max_new_tokens=run.max_new_tokens)
+        if run.signal in COMMAND_SIGNALS:
+            return command_sensitivity(model, self.task, split, run.indices, self.batch_size, self.ranges[split],
+                                       predicted=run.predicted)
+        return None
 
     def _retention(self, model, runs) -> dict:
         out = {}
         for split in self.splits:
             run = runs[("translate", split)]
             if split not in self._unsplit:
-                n_tokens = max_new_tokens_for(model, run.references, self.token_cap)
+                n_tokens = run.max_new_tokens or max_new_tokens_for(model, run.references, self.token_cap)
                 self._unsplit[split] = generate_unsplit_batched(model, run.prompts, n_tokens, self.batch_size,
                                                                 self.progress, f"unsplit LLM/{split}")
             out[split] = retention_metrics(run.outputs, self._unsplit[split], run.references)

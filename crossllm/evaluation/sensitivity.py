@@ -7,14 +7,20 @@ between samples shows it:
 
 - describe / repeat action: each sample's action is replaced by the action of a *partner*
   sample with another canonical description; the share of samples whose generated text
-  changes is ``action_sensitivity`` (1.0: every output reads the action; 0.0: collapsed).
-- execute: the command is replaced by the partner's command (another action code) with the
-  sample's own first frame; ``command_following`` is the share of predicted trajectories that
-  end up closer to the partner's demonstrated trajectory than to the sample's own, and
-  ``trajectory_change`` the mean NRMSE (%) between the two predictions.
+  changes is ``action_sensitivity`` (1.0: every output reads the action; 0.0: collapsed),
+  and ``distinct_outputs`` counts the different texts over the samples' own actions.
+- execute: the command is replaced by the partner's command with the sample's own first
+  frame (its scene). The partner names another cube or verb *in the sample's own scene*:
+  its colour is one of the sample's three cubes and the action it commands there
+  (``expected_action``) is another action code. ``command_following`` is the share of
+  predicted trajectories closer to the demonstrated trajectory of that commanded action than
+  to the sample's own; ``trajectory_change`` the mean NRMSE (%) between the predictions with
+  the sample's own and the partner's command. Tasks whose samples carry no verb, colour and
+  arrangement fall back to a partner with another action code and its own demonstration.
 
-Partners are chosen deterministically (the nearest later sample, cyclically, that differs),
-so two evaluations of one checkpoint agree.
+Partners are chosen deterministically (the nearest later sample, cyclically, that qualifies),
+so two evaluations of one checkpoint agree. A sample without a partner is left out (``n``
+counts those with one); with none at all the shares are None, not 0 (nothing was measured).
 """
 from __future__ import annotations
 
@@ -30,14 +36,16 @@ TEXT_SIGNALS = ("describe", "repeat_action")
 COMMAND_SIGNALS = ("execute",)
 
 
+def partners_where(n: int, ok: Callable[[int, int], bool]) -> list[int]:
+    """For each position p < n, the nearest later position q (cyclically) with ``ok(p, q)``;
+    p itself when there is none."""
+    return [next(((p + k) % n for k in range(1, n) if ok(p, (p + k) % n)), p) for p in range(n)]
+
+
 def partners(keys: Sequence, indices: Sequence[int]) -> list[int]:
     """For each position p of ``indices``, the nearest later position (cyclically) whose key
     differs; itself when every key is the same (then nothing can be swapped)."""
-    n = len(indices)
-    out = []
-    for p in range(n):
-        out.append(next(((p + k) % n for k in range(1, n) if keys[indices[(p + k) % n]] != keys[indices[p]]), p))
-    return out
+    return partners_where(len(indices), lambda p, q: keys[indices[q]] != keys[indices[p]])
 
 
 @torch.no_grad()
@@ -47,59 +55,106 @@ def text_sensitivity(model, task, signal: str, split: str, indices: list[int], b
     """Share of ``signal`` outputs that change when each sample gets its partner's action.
 
     ``outputs``: the texts already generated with the samples' own actions (same order as
-    ``indices``), to save one generation pass."""
-    from crossllm.evaluation.signals_eval import task_batch
+    ``indices``, same ``max_new_tokens``): then only the swapped pass runs, and only on the
+    samples that have a partner."""
+    from crossllm.evaluation.signals_eval import length_order, stop_kwargs, take_rows, task_batch
 
     batch_fn = batch_fn or task_batch
+    n = len(indices)
     samples = task.samples(split)
     keys = [task_description_key(task, samples[i]) for i in indices]
-    pos = partners(keys, list(range(len(indices))))
-    swapped_idx = [indices[q] for q in pos]
-    own, swapped = [], []
-    for own_rows, swap_rows in zip(chunks(indices, batch_size), chunks(swapped_idx, batch_size)):
-        b = batch_fn(task, signal, split, own_rows)
-        partner = batch_fn(task, signal, split, swap_rows)
-        if outputs is None:
-            own += model.generate_text(b.prompts, actions=b.action, max_new_tokens=max_new_tokens)
-        swapped += model.generate_text(b.prompts, actions=partner.action, max_new_tokens=max_new_tokens)
-    own = outputs if outputs is not None else own
-    valid = [i for i, q in enumerate(pos) if q != i]
-    changed = [normalize_text(own[i]) != normalize_text(swapped[i]) for i in valid]
-    return {"n": len(valid), "action_sensitivity": float(np.mean(changed)) if valid else 0.0,
-            "distinct_outputs": len({normalize_text(o) for o in own})}
+    pos = partners(keys, list(range(n)))
+    valid = [p for p in range(n) if pos[p] != p]
+    own = batch_fn(task, signal, split, list(indices))
+    prompts = list(own.prompts)
+    stop = stop_kwargs(model)
+
+    def generate(rows: list[int], action) -> list[str]:
+        return model.generate_text([prompts[r] for r in rows], actions=take_rows(action, rows),
+                                   max_new_tokens=max_new_tokens, **stop)
+
+    if outputs is None:
+        outputs = [""] * n
+        for rows in chunks(length_order(model, prompts), batch_size):
+            for r, text in zip(rows, generate(rows, own.action)):
+                outputs[r] = text
+    elif len(outputs) != n:
+        raise ValueError(f"outputs has {len(outputs)} texts for {n} samples")
+    swapped: dict[int, str] = {}
+    if valid:
+        # row p of this batch is sample pos[p]'s action, so row p pairs p's prompt with its partner's action
+        partner = batch_fn(task, signal, split, [indices[q] for q in pos])
+        for rows in chunks(length_order(model, prompts, valid), batch_size):
+            swapped.update(zip(rows, generate(rows, partner.action)))
+    changed = [normalize_text(outputs[p]) != normalize_text(swapped[p]) for p in valid]
+    return {"n": len(valid), "action_sensitivity": float(np.mean(changed)) if valid else None,
+            "distinct_outputs": len({normalize_text(o) for o in outputs})}
+
+
+def command_partners(task, samples: Sequence, indices: Sequence[int]) -> tuple[list[int], list]:
+    """(partner position per position, the trajectory the partner's command asks for in the
+    sample's scene, or None where there is no partner)."""
+    from crossllm.evaluation.judge import expected_action
+    from crossllm.evaluation.signals_eval import reference_trajectories
+
+    rows = [samples[i] for i in indices]
+    n = len(rows)
+    scene_aware = all(hasattr(s, a) for s in rows for a in ("verb", "colour", "arrangement", "action"))
+    if not scene_aware:
+        pos = partners_where(n, lambda p, q: str(getattr(rows[q], "action", q)) != str(getattr(rows[p], "action", p)))
+        return pos, [None if q == p else np.asarray(rows[q].joints, dtype=np.float64) for p, q in enumerate(pos)]
+    refs = reference_trajectories(task.dataset)
+    keys = [task_description_key(task, s) for s in rows]
+
+    def commanded(p: int, q: int) -> str | None:
+        """The action code q's command names in p's scene (None: not in it, or p's own)."""
+        if keys[q] == keys[p]:
+            return None
+        try:
+            code = expected_action(rows[q].verb, rows[q].colour, rows[p].arrangement)
+        except ValueError:  # q's colour is not one of p's cubes
+            return None
+        return code if code != rows[p].action and code in refs else None
+
+    pos = partners_where(n, lambda p, q: commanded(p, q) is not None)
+    return pos, [None if q == p else refs[commanded(p, q)] for p, q in enumerate(pos)]
 
 
 @torch.no_grad()
 def command_sensitivity(model, task, split: str, indices: list[int], batch_size: int,
-                        value_range: tuple[float, float], batch_fn: Callable | None = None) -> dict:
-    """execute with the partner's command: does the trajectory follow the new command?"""
-    from crossllm.evaluation.signals_eval import task_batch
+                        value_range: tuple[float, float], batch_fn: Callable | None = None,
+                        predicted: list[np.ndarray] | None = None) -> dict:
+    """execute with the partner's command: does the trajectory follow the new command?
+
+    ``predicted``: the execute trajectories already computed with the samples' own commands
+    (degrees, same order as ``indices``): then only the swapped pass runs."""
+    from crossllm.evaluation.signals_eval import length_order, take_rows, task_batch
 
     batch_fn = batch_fn or task_batch
     samples = task.samples(split)
-    pos = partners([samples[i].action for i in indices], list(range(len(indices))))
+    n = len(indices)
+    pos, wanted = command_partners(task, samples, indices)
+    valid = [p for p in range(n) if pos[p] != p]
     span = float(value_range[1] - value_range[0])
     follows, change = [], []
-    for rows in chunks(list(range(len(indices))), batch_size):
-        own_idx = [indices[p] for p in rows]
-        partner_idx = [indices[pos[p]] for p in rows]
-        b = batch_fn(task, "execute", split, own_idx)
-        partner = batch_fn(task, "execute", split, partner_idx)
-        pred_own = model.act(b.prompts, actions=b.action)
-        pred_swap = model.act(partner.prompts, actions=b.action)  # partner's words, own first frame
-        for k, p in enumerate(rows):
-            if pos[p] == p:
-                continue
-            own_t = np.asarray(samples[own_idx[k]].joints, dtype=np.float64)
-            other_t = np.asarray(samples[partner_idx[k]].joints, dtype=np.float64)
-            n = min(len(pred_swap[k]), len(own_t), len(other_t))
-            d_own = _rmse(pred_swap[k][1:n], own_t[1:n])
-            d_other = _rmse(pred_swap[k][1:n], other_t[1:n])
-            follows.append(d_other < d_own)
-            m = min(len(pred_own[k]), len(pred_swap[k]))
-            change.append(100.0 * _rmse(pred_own[k][1:m], pred_swap[k][1:m]) / span)
-    return {"n": len(follows), "command_following": float(np.mean(follows)) if follows else 0.0,
-            "trajectory_change": float(np.mean(change)) if change else 0.0}
+    if valid:
+        own = batch_fn(task, "execute", split, list(indices))
+        partner = batch_fn(task, "execute", split, [indices[q] for q in pos])
+        swap_prompts = list(partner.prompts)  # row p: p's partner's command
+        own_prompts = list(own.prompts)
+        for rows in chunks(length_order(model, swap_prompts, valid), batch_size):
+            action = take_rows(own.action, rows)  # the sample's own first frame
+            pred_swap = model.act([swap_prompts[r] for r in rows], actions=action)
+            pred_own = ([predicted[r] for r in rows] if predicted is not None
+                        else model.act([own_prompts[r] for r in rows], actions=action))
+            for k, p in enumerate(rows):
+                own_t = np.asarray(samples[indices[p]].joints, dtype=np.float64)
+                m = min(len(pred_swap[k]), len(own_t), len(wanted[p]))
+                follows.append(_rmse(pred_swap[k][1:m], wanted[p][1:m]) < _rmse(pred_swap[k][1:m], own_t[1:m]))
+                m = min(len(pred_own[k]), len(pred_swap[k]))
+                change.append(100.0 * _rmse(pred_own[k][1:m], pred_swap[k][1:m]) / span)
+    return {"n": len(follows), "command_following": float(np.mean(follows)) if follows else None,
+            "trajectory_change": float(np.mean(change)) if change else None}
 
 
 def task_description_key(task, sample) -> str:

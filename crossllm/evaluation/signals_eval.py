@@ -10,8 +10,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import torch
 from tqdm.auto import tqdm
 
+from crossllm.action import ActionBatch
 from crossllm.evaluation.common import chunks, pad_trajectories
 from crossllm.evaluation.judge import ACTION_CODES, KinematicJudge, SampleContext
 from crossllm.evaluation.metrics import (bleu2, empty_share, exact_match, normalize_text, nrmse,
@@ -23,11 +25,15 @@ EMPTY_TARGET_SIGNALS = ("execute", "repeat_action")
 JUDGED_SIGNALS = ("execute", "repeat_action")
 # Extra tokens allowed beyond the longest reference: room to see a model that does not stop.
 GENERATION_MARGIN = 8
+# Tokens generated where the target is empty: enough to tell an empty output from a non-empty
+# one (a first token can decode to nothing, e.g. SentencePiece's lone "▁").
+EMPTY_TARGET_TOKENS = 2
 
 
 @dataclass
 class SignalRun:
-    """Everything one signal produced on one split (kept for plots and predictions.jsonl)."""
+    """Everything one signal produced on one split (kept for plots and predictions.jsonl).
+    Every list is in the order of ``indices``, whatever order the batches ran in."""
 
     signal: str
     split: str
@@ -37,6 +43,7 @@ class SignalRun:
     references: list[str] = field(default_factory=list)
     predicted: list[np.ndarray] = field(default_factory=list)  # (T, J) degrees, step 0 = given start
     target: list[np.ndarray] = field(default_factory=list)  # (T, J) degrees
+    max_new_tokens: int | None = None  # the generation budget used for ``outputs``
 
 
 def task_batch(task, signal: str, split: str, indices: list[int]):
@@ -53,6 +60,41 @@ def max_new_tokens_for(model, references: Sequence[str], cap: int) -> int:
     return max(GENERATION_MARGIN, min(cap, longest + GENERATION_MARGIN))
 
 
+def has_empty_target(signal: str, references: Sequence[str]) -> bool:
+    """The language target is EOS only (execute, repeat action): only emptiness is scored."""
+    return signal in EMPTY_TARGET_SIGNALS or all(normalize_text(r) == "" for r in references)
+
+
+def stop_kwargs(model) -> dict:
+    """Generation kwargs that make HF end the loop once every row has emitted EOS. HF does by
+    default when the model's generation config names an EOS token; a model whose config lacks
+    one (some converted checkpoints) gets the tokenizer's."""
+    gen_cfg = getattr(model.llm, "generation_config", None)
+    eos = getattr(model.tokenizer, "eos_token_id", None)
+    if gen_cfg is not None and getattr(gen_cfg, "eos_token_id", None) is None and eos is not None:
+        return {"eos_token_id": eos}
+    return {}
+
+
+def length_order(model, prompts: Sequence[str], rows: Sequence[int] | None = None) -> list[int]:
+    """``rows`` (default: every position of ``prompts``) sorted by tokenised prompt length,
+    longest first, ties in their given order: batches of similar length pad less (the frozen
+    stack and the KV cache run on padding too)."""
+    rows = list(range(len(prompts))) if rows is None else list(rows)
+    if not rows:
+        return []
+    lengths = [len(x) for x in model.tokenizer([prompts[r] for r in rows])["input_ids"]]
+    return [rows[k] for k in sorted(range(len(rows)), key=lambda k: -lengths[k])]
+
+
+def take_rows(action: ActionBatch, rows: Sequence[int]) -> ActionBatch:
+    """Rows of an action batch, cut to the longest of them (the decoder runs that many steps)."""
+    idx = torch.as_tensor(list(rows), dtype=torch.long, device=action.lengths.device)
+    n = int(action.lengths[idx].max())
+    return ActionBatch(action.features[idx, :n], action.lengths[idx], action.decoder_vision[idx, :n],
+                       action.first_joints[idx])
+
+
 def _degrees(model, first, target, lengths) -> list[np.ndarray]:
     """Normalised first frame + (B, T-1, J) target -> per-sample (T, J) arrays in degrees."""
     full = np.concatenate([first[:, None], target], axis=1)
@@ -65,26 +107,41 @@ def run_signal(model, task, signal: str, split: str, indices: list[int], batch_s
                progress: bool = True, desc: str | None = None) -> SignalRun:
     """Generate text (``model.generate_text``) and trajectories (``model.act``) batch by batch.
 
+    Batches are formed in order of tokenised prompt length (less padding); the results are
+    put back in the order of ``indices``. ``language=False``: no text at all (trajectories
+    only). Unset ``max_new_tokens``: the longest reference + a margin, or
+    ``EMPTY_TARGET_TOKENS`` where the target is empty (only emptiness is scored there).
     ``prompt_fn(samples, prompts)`` may replace the task's prompts (robustness patterns).
     """
     run = SignalRun(signal, split, list(indices))
-    batches = [task_batch(task, signal, split, idx) for idx in chunks(run.indices, batch_size)]
-    for b in batches:
-        run.references += list(b.references if b.references is not None else [""] * len(b.prompts))
+    n = len(run.indices)
+    full = task_batch(task, signal, split, run.indices)
+    prompts = list(full.prompts)
+    if prompt_fn is not None:
+        samples = task.samples(split)
+        prompts = list(prompt_fn([samples[i] for i in run.indices], prompts))
+    run.prompts = prompts
+    run.references = list(full.references if full.references is not None else [""] * n)
     if language and max_new_tokens is None:
-        max_new_tokens = max_new_tokens_for(model, run.references, token_cap)
-    samples = task.samples(split)
-    outputs: list[str] = []
-    for b in tqdm(batches, desc=desc or f"{signal}/{split}", disable=not progress, leave=False):
-        prompts = list(b.prompts)
-        if prompt_fn is not None:
-            prompts = prompt_fn([samples[i] for i in b.indices], prompts)
-        run.prompts += prompts
+        max_new_tokens = (EMPTY_TARGET_TOKENS if has_empty_target(signal, run.references)
+                          else max_new_tokens_for(model, run.references, token_cap))
+    run.max_new_tokens = max_new_tokens if language else None
+    outputs: list[str | None] = [None] * n
+    predicted: list[np.ndarray | None] = [None] * n
+    stop = stop_kwargs(model)
+    order = list(chunks(length_order(model, prompts), batch_size))
+    for rows in tqdm(order, desc=desc or f"{signal}/{split}", disable=not progress, leave=False):
+        action = take_rows(full.action, rows)
+        batch_prompts = [prompts[r] for r in rows]
         if language:
-            outputs += model.generate_text(prompts, actions=b.action, max_new_tokens=max_new_tokens)
-        run.predicted += [t.astype(np.float64) for t in model.act(prompts, actions=b.action)]
-        lengths = b.action.lengths.tolist()
-        run.target += _degrees(model, b.action.first_joints.cpu().numpy(), b.action_target.cpu().numpy(), lengths)
+            texts = model.generate_text(batch_prompts, actions=action, max_new_tokens=max_new_tokens, **stop)
+            for r, t in zip(rows, texts):
+                outputs[r] = t
+        for r, t in zip(rows, model.act(batch_prompts, actions=action)):
+            predicted[r] = t.astype(np.float64)
+    run.predicted = predicted
+    run.target = _degrees(model, full.action.first_joints.cpu().numpy(), full.action_target.cpu().numpy(),
+                          full.action.lengths.tolist())
     run.outputs = outputs if language else None
     return run
 
@@ -95,7 +152,7 @@ def language_metrics(signal: str, outputs: list[str], references: list[str],
                      variants: list[list[str]] | None = None) -> dict:
     """Empty share for empty-target signals; otherwise accuracy and BLEU-2 against the target."""
     result = {"empty_share": empty_share(outputs)}
-    if signal in EMPTY_TARGET_SIGNALS or all(normalize_text(r) == "" for r in references):
+    if has_empty_target(signal, references):
         return {"target": "empty", **result}
     result = {"target": "text", "sentence_accuracy": exact_match(outputs, references),
               "bleu2": bleu2(outputs, references), **result}
