@@ -1,8 +1,6 @@
 """Core contract: a fresh CrossModel is the unsplit LLM, for every family and split."""
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 import torch
@@ -42,14 +40,32 @@ def test_fresh_model_reproduces_unsplit_logits_and_generation(family, tiny_dir):
                 valid = text.attention_mask.bool()
         torch.testing.assert_close(out.logits[valid], ref[valid], atol=1e-5, rtol=0)
 
-        got = m.generate_text(PROMPTS, max_new_tokens=6)
-        tb = m.tokenize(PROMPTS, left_pad=not m.is_encoder_decoder)
-        ids = m.llm.generate(input_ids=tb.input_ids, attention_mask=tb.attention_mask, max_new_tokens=6,
-                             do_sample=False, pad_token_id=m.tokenizer.pad_token_id)
-        if not m.is_encoder_decoder:
-            ids = ids[:, tb.input_ids.shape[1]:]
-        want = [s.strip() for s in m.tokenizer.batch_decode(ids, skip_special_tokens=True)]
-        assert got == want, (family, split)
+        for kw in GENERATION:  # greedy and beam search, each non-empty (else equality says little)
+            kw = {**kw, "suppress_tokens": _silent_tokens(m)}
+            want = _unsplit_generate(m, PROMPTS, **kw)
+            assert all(want), (family, split, kw, want)
+            assert m.generate_text(PROMPTS, **kw) == want, (family, split, kw)
+
+
+# min_new_tokens: random tiny models like to emit EOS at once, and two empty outputs are equal
+GENERATION = [dict(max_new_tokens=6, min_new_tokens=3), dict(max_new_tokens=6, min_new_tokens=3, num_beams=3)]
+
+
+def _silent_tokens(m: CrossModel) -> list[int]:
+    """Special tokens other than EOS (pad, unk, bos): they decode to nothing, and random tiny
+    T5s like to generate pad, so that min_new_tokens alone still gives empty strings."""
+    return sorted(set(m.tokenizer.all_special_ids) - {m.tokenizer.eos_token_id})
+
+
+def _unsplit_generate(m: CrossModel, prompts: list[str], **kw) -> list[str]:
+    """The frozen LLM's own ``generate`` on the tokens ``generate_text`` feeds it."""
+    tb = m.tokenize(prompts, left_pad=not m.is_encoder_decoder)
+    with torch.no_grad():
+        ids = m.llm.generate(input_ids=tb.input_ids, attention_mask=tb.attention_mask, do_sample=False,
+                             pad_token_id=m.tokenizer.pad_token_id, **kw)
+    if not m.is_encoder_decoder:
+        ids = ids[:, tb.input_ids.shape[1]:]
+    return [s.strip() for s in m.tokenizer.batch_decode(ids, skip_special_tokens=True)]
 
 
 def _trained_like(m: CrossModel, seed: int = 0) -> CrossModel:
@@ -65,8 +81,9 @@ def test_cached_equals_uncached_and_batched_equals_single(family, tiny_dir):
     m = _trained_like(CrossModel.from_pretrained(str(tiny_dir(family))))
     assert (m.cmt.residual.weight != 0).any()
     fresh = CrossModel.from_pretrained(str(tiny_dir(family))).eval()
-    kw = dict(max_new_tokens=8, min_new_tokens=4)  # random tiny models like to stop at once
+    kw = dict(max_new_tokens=8, min_new_tokens=4, suppress_tokens=_silent_tokens(m))  # see GENERATION
     batched = m.generate_text(PROMPTS, **kw)
+    assert all(batched), batched
     text = m.tokenize(PROMPTS, ["push red", "der Roboter"])  # the CMT does change the LLM
     assert not torch.allclose(m(text, m.rest_action(2)).logits, fresh(text, fresh.rest_action(2)).logits)
     assert m.generate_text(PROMPTS, use_cache=False, **kw) == batched
@@ -153,10 +170,23 @@ def test_bad_split_and_unknown_family_errors(tiny_dir, tmp_path):
         CrossModel.from_pretrained(str(tmp_path / "bert"))
 
 
-def test_missing_model_fails_fast_and_clearly(tmp_path):
+def test_missing_model_fails_fast_and_clearly(tmp_path, monkeypatch):
+    """An uncached hub id fails at once: offline, without touching the network; otherwise
+    after one short probe of the hub (transformers alone would retry for ~45 s)."""
     with pytest.raises(ModelLoadError, match="does not exist"):
         CrossModel.from_pretrained(str(tmp_path / "nope"))
-    t0 = time.monotonic()
+    probes = []
+
+    def unreachable(address, timeout=None, *args, **kwargs):
+        probes.append((address, timeout))
+        raise OSError("network is unreachable")
+
+    monkeypatch.setattr("crossllm.loading.socket.create_connection", unreachable)
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     with pytest.raises(ModelLoadError, match="local model directory"):
         CrossModel.from_pretrained("some-org/not-a-cached-model")
-    assert time.monotonic() - t0 < 10
+    assert probes == []
+    monkeypatch.setenv("HF_HUB_OFFLINE", "0")
+    with pytest.raises(ModelLoadError, match="local model directory"):
+        CrossModel.from_pretrained("some-org/not-a-cached-model")
+    assert len(probes) == 1 and 0 < probes[0][1] <= 3.0, probes
