@@ -26,12 +26,20 @@ from crossllm.checkpoint import MANIFEST_NAME, verify
 
 REPO = Path(__file__).resolve().parents[1]
 # Float summation order differs (all-reduce of two half-batch gradients, per-rank padding
-# of the prompts). Measured (this test, -s prints it): losses differ by ~5e-7, weights by
-# ~4e-5 after 8 steps. Adam moves every weight by up to ~lr (3e-3) a step whatever the
-# gradient's size, so rounding noise in a near-zero gradient component shows up as a
-# fraction of lr in the weights: hence a looser weight tolerance.
+# of the prompts). Measured (this test, -s prints it): losses differ by ~1e-6, weights by
+# 5.0e-5 after 8 steps, the gradient norms by 2.2e-7 (relative). Adam moves every weight by up
+# to ~lr (3e-3) a step whatever the gradient's size, so rounding noise in a near-zero gradient
+# component shows up as a fraction of lr in the weights: hence WEIGHT_TOL, just above 5.0e-5.
+#
+# Weights alone cannot catch a sum-instead-of-mean gradient bug: measured with the DDP loss
+# multiplied by the world size, the weights differ by only 3.8e-5 (every step's norm, 3-4, is
+# clipped to train.grad_clip=1, and Adam is invariant to the gradient's scale), less than the
+# rounding noise. The gradient norm before clipping (what clip_grad_norm_ returns) doubles
+# under that bug (7.2 vs 3.6 at step 1); GRAD_NORM_TOL, relative, fails it and passes the
+# 2.2e-7 the correct run shows.
 LOSS_TOL = 1e-5
-WEIGHT_TOL = 5e-4
+WEIGHT_TOL = 1e-4
+GRAD_NORM_TOL = 1e-5
 
 WORKER = r'''
 import json, os, sys
@@ -56,9 +64,19 @@ cfg = load_config(None, [f"model.llm={model_dir}", f"out={out}", "train.device=c
                          "train.batch_size=8", "train.lr=3e-3", "train.save_every=0.04", "train.keep_last=2",
                          "model.action.hidden=32", "model.cmt.ff=64", "model.cmt.dropout=0",
                          "task.signals={execute: 0.5, repeat_action: 0.5}"])
-result = T.Trainer(cfg, dataset=ds, progress=False).fit()
+trainer = T.Trainer(cfg, dataset=ds, progress=False)
+norms = []
+clip = trainer.accelerator.clip_grad_norm_
+def record_norm(params, max_norm):  # the global gradient norm before clipping, each step
+    norm = clip(params, max_norm)
+    norms.append(float(norm))
+    return norm
+trainer.accelerator.clip_grad_norm_ = record_norm
+result = trainer.fit()
 with open(os.path.join(logs, f"history-rank{rank}.json"), "w") as f:
     json.dump(result.history, f)
+with open(os.path.join(logs, f"grad-norms-rank{rank}.json"), "w") as f:
+    json.dump(norms, f)
 '''
 
 
@@ -103,12 +121,19 @@ def test_two_process_ddp_reproduces_one_process(tiny_dir, tmp_path):
         for k in ("loss", "language", "action"):
             assert abs(a[k] - b[k]) <= LOSS_TOL * max(1.0, abs(a[k])), (a, b)
 
+    # DDP averages the ranks' gradients: the global norm is one process's, not twice it
+    norms = [json.loads((runs[n] / f"grad-norms-rank{r}.json").read_text()) for n, r in
+             (("single", 0), ("ddp", 0), ("ddp", 1))]
+    assert len(norms[0]) == 8 and norms[1] == norms[2] and min(norms[0]) > 1.0  # > grad_clip: clipped
+    worst_norm = max(abs(a - b) / a for a, b in zip(norms[0], norms[1]))
+    assert worst_norm <= GRAD_NORM_TOL, (norms[0], norms[1])
+
     wa = load_file(str(tmp_path / "single" / "final" / "model.safetensors"))
     wb = load_file(str(tmp_path / "ddp" / "final" / "model.safetensors"))
     assert wa.keys() == wb.keys()
     worst = max(float((wa[k] - wb[k]).abs().max()) for k in wa)
-    print(f"largest weight difference after 8 steps: {worst:.2e}; losses:",
-          max(abs(a["loss"] - b["loss"]) for a, b in zip(single, ddp[0])))
+    print(f"largest weight difference after 8 steps: {worst:.2e}; gradient norms (relative): "
+          f"{worst_norm:.2e}; losses:", max(abs(a["loss"] - b["loss"]) for a, b in zip(single, ddp[0])))
     for k in wa:
         torch.testing.assert_close(wb[k], wa[k], atol=WEIGHT_TOL, rtol=0)
 
