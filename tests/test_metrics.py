@@ -125,3 +125,41 @@ def test_nrmse_rejects_bad_inputs() -> None:
         nrmse(np.ones((3, 2)), np.ones((3, 2)))
     with pytest.raises(ValueError, match=r"\(T, J\) or \(B, T, J\)"):
         nrmse(np.ones(3), np.ones(3))
+
+
+def _two_samples() -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Sample A: 5 steps, error 1 deg at steps 1..4; sample B: 2 steps, error 4 deg at step 1.
+    Both are 50 deg off at step 0 (the given start frame, never predicted). 2 joints; the
+    targets span only -10..10 deg, the data set -100..100."""
+    rng = np.random.default_rng(0)
+    target = [rng.uniform(-10, 10, (5, 2)), rng.uniform(-10, 10, (2, 2))]
+    pred = [target[0] + 1.0, target[1] + 4.0]
+    for p in pred:
+        p[0] += 49.0  # 50 deg off at step 0
+    return pred, target
+
+
+def test_nrmse_pools_all_valid_values_of_the_split() -> None:
+    """docs/evaluation.md: one RMSE over all valid values (steps 1..T-1 of every sample, all
+    joints), not a mean of per-sample RMSEs; the range is the split's global one."""
+    from crossllm.evaluation.common import pad_trajectories
+    from crossllm.evaluation.signals_eval import action_metrics
+
+    pred, target = _two_samples()
+    # by hand: A has 4 steps x 2 joints of squared error 1, B 1 step x 2 joints of 16
+    pooled = 100 * math.sqrt((8 * 1 + 2 * 16) / 10) / 200  # RMSE 2 deg of 200 -> 1.0 %
+    per_sample = 100 * (1.0 + 4.0) / 2 / 200  # mean of the per-sample RMSEs: 1.25 %
+    assert pooled == pytest.approx(1.0) and per_sample == pytest.approx(1.25)
+
+    got = action_metrics(pred, target, value_range=(-100.0, 100.0))
+    assert got["nrmse"] == pytest.approx(pooled)  # step 0 left out, pooled, global range
+    p, mask = pad_trajectories([x[1:] for x in pred])
+    t, _ = pad_trajectories([x[1:] for x in target])
+    assert nrmse(p, t, mask, value_range=(-100.0, 100.0)) == pytest.approx(pooled)
+    # what the other definitions would give, so the test can tell them apart
+    assert nrmse(p, t, mask) > 5 * pooled  # the targets' own range (< 20 deg) instead of the split's
+    full, full_mask = pad_trajectories(pred)
+    gold, _ = pad_trajectories(target)
+    assert nrmse(full, gold, full_mask, value_range=200.0) > 10 * pooled  # step 0 included
+    # padded variant: 10 valid of 2 x 4 x 2 = 16 padded values count as zero error
+    assert got["nrmse_padded"] == pytest.approx(100 * math.sqrt(40 / 16) / (t.max() - t.min()))
