@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
+import shutil
 import time
 
 import numpy as np
@@ -46,9 +48,10 @@ def main() -> None:
     llm, tok, resolved = load_llm(base_cfg.model.llm, base_cfg.model.revision, base_cfg.model.dtype)
     unsplit_cache: dict[str, list[str]] = {}
     for v in variants:
-        overrides = [x for x in v.split() if x] + [f"train.max_steps={args.steps}", f"out={args.out}",
-                                                    "train.eval_every=0", "train.save_every=0"]
+        overrides = [f"train.max_steps={args.steps}", f"out={args.out}", "train.eval_every=0",
+                     "train.save_every=0"] + shlex.split(v)
         cfg = load_config(args.config, overrides)
+        shutil.rmtree(cfg.out, ignore_errors=True)  # metrics.jsonl of this variant only
         dataset = load_dataset(str(resolve_data_root(None)), split_scheme=cfg.data.split_scheme)
         norms = Normalizers.from_fitted(fit_normalizers(dataset, cfg.data.normalization), cfg.data.normalization)
         torch.manual_seed(cfg.train.seed)
@@ -82,11 +85,26 @@ def main() -> None:
                "execute_nrmse": action_metrics(ex.predicted, ex.target, rng)["nrmse"], **cmd,
                "translate_identical": exact_match(tr.outputs, ref), "translate_bleu2": bleu2(tr.outputs, ref)["corpus"],
                "examples": list(zip(run.outputs[:6], run.references[:6])), "tr_example": [tr.outputs[0], ref[0]],
-               "final_losses": trainer.history[-1] if trainer.history else None,
+               "probe_curve": _probe_curve(cfg.out),
                "load": open("/proc/loadavg").read().split()[:3]}
         print(json.dumps(res), flush=True)
         with open(args.jsonl, "a") as f:
             f.write(json.dumps(res) + "\n")
+
+
+def _probe_curve(out: str) -> list:
+    """(step, describe changed share, describe |W.x|/|h|, translate |W.x|/|h|) per probe."""
+    from pathlib import Path
+
+    rows = []
+    for line in (Path(out) / "metrics.jsonl").read_text().splitlines():
+        rec = json.loads(line)
+        if "probe" in rec:
+            p = rec["probe"]
+            rows.append((rec["step"], round(p["sensitivity"].get("describe", {}).get("changed_share", -1), 3),
+                         round(p["residual_ratio"].get("describe", -1), 4),
+                         round(p["residual_ratio"].get("translate", -1), 4)))
+    return rows
 
 
 if __name__ == "__main__":

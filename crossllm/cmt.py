@@ -45,17 +45,26 @@ class ActionMemory:
     keys: list[Tensor]  # (B, heads, T, d_head) per layer
     values: list[Tensor]
     mask: Tensor  # (B, T) bool, True = valid step
+    # the memory of the "no action" input (rest pose, no vision) of the same lengths: with it
+    # the CMT writes W·(x(action) − x(no action)) (cmt.null_baseline)
+    baseline: "ActionMemory | None" = None
 
     def expand(self, batch: int) -> "ActionMemory":
         """Repeat each sample for beams / sampled continuations (HF expands the batch in place)."""
-        b = self.mask.shape[0]
-        if batch == b:
-            return self
-        if batch % b:
-            raise ValueError(f"cannot expand action memory of batch {b} to {batch}")
-        r = batch // b
-        rep = lambda t: t.repeat_interleave(r, dim=0)  # noqa: E731
-        return ActionMemory([rep(k) for k in self.keys], [rep(v) for v in self.values], rep(self.mask))
+        return self.select(None, batch)
+
+    def select(self, index: Tensor | None, batch: int | None = None) -> "ActionMemory":
+        """Rows ``index`` (a (B',) long tensor), or each row repeated to make ``batch`` rows."""
+        if index is None:
+            b = self.mask.shape[0]
+            if batch == b:
+                return self
+            if batch % b:
+                raise ValueError(f"cannot expand action memory of batch {b} to {batch}")
+            index = torch.arange(b, device=self.mask.device).repeat_interleave(batch // b)
+        pick = lambda t: t.index_select(0, index)  # noqa: E731
+        return ActionMemory([pick(k) for k in self.keys], [pick(v) for v in self.values], pick(self.mask),
+                            None if self.baseline is None else self.baseline.select(index))
 
 
 class CrossAttentionLayer(nn.Module):
@@ -156,9 +165,17 @@ class CrossmodalTransformer(nn.Module):
                         else mask.bool())
         low = tokens.pack(hidden)
         query = low if self.query_norm is None else self.query_norm(low)
-        x = self.lang_norm(self.dropout(F.relu(self.lang_in(query.to(self.lang_in.weight.dtype)))))
-        x = x + sinusoidal_positions(tokens.pack(positions), self.width).to(x.dtype)
+        q = self.lang_norm(self.dropout(F.relu(self.lang_in(query.to(self.lang_in.weight.dtype)))))
+        q = q + sinusoidal_positions(tokens.pack(positions), self.width).to(q.dtype)
+        x = self._attend(q, memory, tokens)
+        if memory.baseline is None:
+            write = self.residual(x)
+        else:  # only what the action changes reaches the LLM: W·x(a) − W·x(none), bias cancelled
+            write = F.linear(x - self._attend(q, memory.baseline, tokens), self.residual.weight)
+        out = tokens.unpack(low + write.to(hidden.dtype), base=hidden)
+        return out, tokens.unpack(x)
+
+    def _attend(self, x: Tensor, memory: ActionMemory, tokens: Tokens) -> Tensor:
         for layer, k, v in zip(self.layers, memory.keys, memory.values):
             x = layer(x, k, v, memory.mask, tokens)
-        out = tokens.unpack(low + self.residual(x).to(hidden.dtype), base=hidden)
-        return out, tokens.unpack(x)
+        return x

@@ -32,6 +32,9 @@ class CMTConfig:
     dropout: float = 0.25
     residual_init: str = "zero"  # "zero": a fresh model is the unsplit LLM; "random": the paper's
     query_norm: bool = True  # the query reads the split's states through the LLM's next-block norm
+    # write W·(x(action) − x(no action)) instead of W·x: with the at-rest input (translate's) the
+    # LLM is exactly itself, and an action-independent offset (a soft prompt) cannot be learned
+    null_baseline: bool = False
     max_positions: int = 4096
 
     def validate(self) -> None:

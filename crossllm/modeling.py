@@ -166,7 +166,13 @@ class CrossModel(nn.Module):
 
     def action_memory(self, action: ActionBatch) -> ActionMemory:
         enc = self.action_encoder(action.features, action.lengths)
-        return self.cmt.memory(enc, action.mask)
+        memory = self.cmt.memory(enc, action.mask)
+        if self.config.cmt.null_baseline:
+            lengths, row = torch.unique(action.lengths, return_inverse=True)  # one row per length
+            rest = self.rest_action(len(lengths), steps=int(action.features.shape[1]), lengths=lengths)
+            null = self.cmt.memory(self.action_encoder(rest.features, rest.lengths), rest.mask)
+            memory.baseline = null.select(row)
+        return memory
 
     def forward(self, text: TextBatch, action: ActionBatch, lower: Tensor | None = None,
                 logits: bool | str = True, joints: bool = True) -> CrossOutput:
@@ -196,14 +202,17 @@ class CrossModel(nn.Module):
         return CrossOutput(low, hidden, pooled, traj, out_logits)
 
     # ------------------------------------------------------------------ actions
-    def rest_action(self, batch: int) -> ActionBatch:
-        """The "at rest" input: initial joints repeated, zero vision (PTAE's translate input)."""
+    def rest_action(self, batch: int, steps: int | None = None, lengths: Tensor | None = None) -> ActionBatch:
+        """The "at rest" input: the rest pose repeated, zero vision (PTAE's translate input),
+        ``steps`` long (default ``action.rest_steps``), valid for ``lengths`` steps (default all)."""
         a = self.config.action
+        steps = steps or a.rest_steps
         joints = self.normalizers.joints.transform(np.asarray(a.rest_pose, dtype=np.float32)[None])[0]
-        j = torch.as_tensor(joints, device=self.device).expand(batch, a.rest_steps, -1)
-        v = torch.zeros(batch, a.rest_steps, a.vision_dim, device=self.device)
-        lengths = torch.full((batch,), a.rest_steps, dtype=torch.long, device=self.device)
-        return ActionBatch(torch.cat([v, j], -1), lengths, v, j[:, 0])
+        j = torch.as_tensor(joints, device=self.device).expand(batch, steps, -1)
+        v = torch.zeros(batch, steps, a.vision_dim, device=self.device)
+        if lengths is None:
+            lengths = torch.full((batch,), steps, dtype=torch.long, device=self.device)
+        return ActionBatch(torch.cat([v, j], -1), lengths.to(self.device), v, j[:, 0])
 
     def action_batch(self, actions: ActionBatch | Sequence[tuple[np.ndarray, np.ndarray]]) -> ActionBatch:
         """Accepts an ActionBatch (already normalised) or ``[(joints_deg (T,J), vision (T,V)), ...]``:
