@@ -129,11 +129,12 @@ class CrossmodalTransformer(nn.Module):
 
     def __init__(self, hidden_size: int, action_size: int, width: int | None = None, layers: int = 1,
                  heads: int = 4, ff: int = 1024, dropout: float = 0.25, residual_init: str = "zero",
-                 query_norm: Callable[[Tensor], Tensor] | None = None):
+                 query_norm: Callable[[Tensor], Tensor] | None = None, activation: str = "relu"):
         super().__init__()
         # the frozen LLM's own norm for the states at the split (SplitAdapter.query_norm); a
         # plain function, not a submodule: its weights belong to the LLM and stay frozen
         self.query_norm = query_norm
+        self.activation = getattr(F, activation)
         width = width or hidden_size
         if width % heads:
             raise ValueError(f"CMT width {width} is not divisible by {heads} heads")
@@ -152,7 +153,7 @@ class CrossmodalTransformer(nn.Module):
     def memory(self, action: Tensor, mask: Tensor) -> ActionMemory:
         # projections at the valid steps only: a third of CLANT's padded (B, T) grid is padding
         mask = mask.bool()
-        a = self.action_norm(self.dropout(F.relu(self.action_in(action[mask]))))
+        a = self.action_norm(self.dropout(self.activation(self.action_in(action[mask]))))
         kv = [layer.memory(a, mask) for layer in self.layers]
         return ActionMemory([k for k, _ in kv], [v for _, v in kv], mask)
 
@@ -165,7 +166,7 @@ class CrossmodalTransformer(nn.Module):
                         else mask.bool())
         low = tokens.pack(hidden)
         query = low if self.query_norm is None else self.query_norm(low)
-        q = self.lang_norm(self.dropout(F.relu(self.lang_in(query.to(self.lang_in.weight.dtype)))))
+        q = self.lang_norm(self.dropout(self.activation(self.lang_in(query.to(self.lang_in.weight.dtype)))))
         q = q + sinusoidal_positions(tokens.pack(positions), self.width).to(q.dtype)
         x = self._attend(q, memory, tokens)
         if memory.baseline is None:

@@ -35,6 +35,7 @@ class CMTConfig:
     # write W·(x(action) − x(no action)) instead of W·x: with the at-rest input (translate's) the
     # LLM is exactly itself, and an action-independent offset (a soft prompt) cannot be learned
     null_baseline: bool = False
+    activation: str = "relu"  # of the two input projections: relu (PTAE) or gelu (no dead units)
     max_positions: int = 4096
 
     def validate(self) -> None:
@@ -43,6 +44,7 @@ class CMTConfig:
         _check(self.ff >= 1, "cmt.ff must be >= 1")
         _check(0.0 <= self.dropout < 1.0, f"cmt.dropout must be in [0, 1), got {self.dropout}")
         _check(self.max_positions >= 1, "cmt.max_positions must be >= 1")
+        _check(self.activation in ("relu", "gelu"), f"cmt.activation must be relu or gelu, got {self.activation!r}")
         _check(self.residual_init in ("zero", "random"),
                f"cmt.residual_init must be 'zero' or 'random', got {self.residual_init!r}")
         if self.width is not None:

@@ -83,7 +83,7 @@ class CrossModel(nn.Module):
         self.action_encoder = ActionEncoder(a.vision_dim + a.joint_dim, a.hidden, a.encoder_layers)
         self.cmt = CrossmodalTransformer(self.adapter.hidden_size, self.action_encoder.output_size, c.width,
                                          c.layers, c.heads, c.ff, c.dropout, c.residual_init,
-                                         self.adapter.query_norm if c.query_norm else None)
+                                         self.adapter.query_norm if c.query_norm else None, c.activation)
         self.action_decoder = ActionDecoder(self.cmt.width, a.vision_dim, a.joint_dim, a.hidden, a.decoder_layers)
 
     # ------------------------------------------------------------------ construction

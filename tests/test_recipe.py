@@ -1,0 +1,119 @@
+"""The recipe's building blocks: labelled-row logits, the null-action baseline, the query
+norm, per-group learning rates, chat-templated translate prompts and the action probe."""
+from __future__ import annotations
+
+import pytest
+import torch
+
+from crossllm import load_config
+from crossllm.errors import ConfigError
+from crossllm.modeling import CrossModel
+from crossllm.tasks.base import language_ce
+from crossllm.train import Trainer, param_groups
+
+
+def _model(tiny_dir, family="llama", **cmt):
+    return CrossModel.from_pretrained(str(tiny_dir(family)), cmt={"residual_init": "random", **cmt}).eval()
+
+
+def _real_action(model, batch: int, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    act = model.rest_action(batch)
+    act.features[:, :, :30] = torch.rand(act.features[:, :, :30].shape, generator=g) * 2 - 1
+    return act
+
+
+@pytest.mark.parametrize("family", ["llama", "gpt2"])
+def test_labelled_logits_give_the_full_path_loss_and_gradients(tiny_dir, family):
+    m = _model(tiny_dir, family)
+    text = m.tokenize(["describe:", "execute: push the red cube now"], ["push red", ""])
+    act = _real_action(m, 2)
+    full, rows = m(text, act, logits=True), m(text, act, logits="labelled")
+    assert rows.logits.shape[0] == int((text.labels[:, 1:] != -100).sum()) < full.logits.shape[0] * full.logits.shape[1]
+    a = language_ce(full.logits, text.labels, False)
+    b = language_ce(rows.logits, text.labels, False, rows.logit_labels)
+    assert torch.allclose(a, b, atol=1e-6)
+    params = [m.cmt.residual.weight, m.cmt.lang_in.weight, m.action_encoder.lstm.weight_ih_l0]
+    for ga, gb in zip(torch.autograd.grad(a, params), torch.autograd.grad(b, params)):
+        assert torch.allclose(ga, gb, atol=1e-6) and ga.abs().sum() > 0
+
+
+@pytest.mark.parametrize("family", ["llama", "t5"])
+def test_null_baseline_leaves_the_llm_unchanged_at_rest_and_reads_a_real_action(tiny_dir, family):
+    m = _model(tiny_dir, family, null_baseline=True)  # random W: without the baseline it would act
+    text = m.tokenize(["translate English to German: The house is small.", "push red"])
+    low = m.lower(text.input_ids, text.attention_mask)
+    assert torch.equal(m(text, m.rest_action(2), logits=False, joints=False).hidden, low)
+    moved = m(text, _real_action(m, 2), logits=False, joints=False).hidden
+    assert (moved - low).abs().max() > 1e-3
+    plain = _model(tiny_dir, family)
+    assert (plain(text, plain.rest_action(2), logits=False, joints=False).hidden - low).abs().max() > 1e-3
+
+
+def test_query_norm_reads_the_next_blocks_input_norm_and_keeps_zero_init_equality(tiny_dir):
+    m = CrossModel.from_pretrained(str(tiny_dir("llama"))).eval()
+    block = m.adapter.blocks[m.adapter.split]
+    h = torch.randn(2, 3, m.adapter.hidden_size) * 50
+    assert torch.equal(m.adapter.query_norm(h), block.input_layernorm(h))
+    text = m.tokenize(["describe:"], ["push red"])
+    ref = m.llm(input_ids=text.input_ids, attention_mask=text.attention_mask).logits
+    assert torch.allclose(m(text, _real_action(m, 1)).logits, ref, atol=1e-5)
+    # the query changes with the norm: a different CMT output for the same input
+    off = CrossModel.from_pretrained(str(tiny_dir("llama")), cmt={"query_norm": False}).eval()
+    low = m.lower(text.input_ids, text.attention_mask)
+    mem, mem_off = m.action_memory(_real_action(m, 1)), off.action_memory(_real_action(off, 1))
+    pos = m.positions(text.attention_mask)
+    assert not torch.allclose(m.cmt(low, pos, mem)[1], off.cmt(low, pos, mem_off)[1])
+
+
+def test_lr_scale_groups_parameters_by_longest_prefix_and_rejects_unknown_prefixes(tiny_dir):
+    m = _model(tiny_dir)
+    groups = param_groups(m, {"cmt": 0.5, "cmt.residual": 2.0, "action_encoder": 3.0})
+    by_scale = {g["scale"]: {id(p) for p in g["params"]} for g in groups}
+    assert id(m.cmt.residual.weight) in by_scale[2.0] and id(m.cmt.lang_in.weight) in by_scale[0.5]
+    assert id(m.action_encoder.lstm.weight_ih_l0) in by_scale[3.0]
+    assert id(m.action_decoder.out.weight) in by_scale[1.0]
+    assert sum(len(g["params"]) for g in groups) == sum(1 for p in m.parameters() if p.requires_grad)
+    with pytest.raises(ConfigError, match="no trainable parameter starts with"):
+        param_groups(m, {"cmt.nothing": 2.0})
+
+
+def test_trainer_applies_lr_scale_to_each_group(tiny_dir, tmp_path):
+    cfg = load_config(None, [f"model.llm={tiny_dir('llama')}", "data.source=synthetic", "train.max_steps=1",
+                             "train.lr=1e-3", "train.lr_scale={action_encoder: 4.0}", "train.probe_size=0",
+                             f"out={tmp_path}"])
+    t = Trainer(cfg, progress=False)
+    t.train_step()
+    lrs = sorted(g["lr"] for g in t.optimizer.param_groups)
+    assert lrs == pytest.approx([1e-3, 4e-3])
+
+
+def test_chat_template_wraps_translate_prompts_of_decoder_only_models(tiny_dir):
+    from crossllm.tasks.signals import translate_prompt
+
+    m = CrossModel.from_pretrained(str(tiny_dir("llama")))
+    m.tokenizer.chat_template = "{% for m in messages %}<|user|>{{ m['content'] }}{% endfor %}<|assistant|>"
+    cfg = load_config(None, []).task
+    assert translate_prompt(m, cfg, "Hi.") == "<|user|>Translate English to German: Hi.<|assistant|>"
+    cfg.chat_template = False
+    assert translate_prompt(m, cfg, "Hi.") == "Translate English to German: Hi.\nGerman:"
+    t5 = CrossModel.from_pretrained(str(tiny_dir("t5")))
+    assert translate_prompt(t5, load_config(None, []).task, "Hi.") == "translate English to German: Hi."
+
+
+def test_action_probe_sees_a_collapsed_and_a_reading_model(tiny_dir, tmp_path):
+    from crossllm.diagnostics import ActionProbe
+
+    cfg = load_config(None, [f"model.llm={tiny_dir('llama')}", "data.source=synthetic", "train.max_steps=1",
+                             "model.cmt.residual_init=random", f"out={tmp_path}"])
+    t = Trainer(cfg, progress=False)
+    probe = ActionProbe(t.task, size=8)
+    reading = probe(t.model, ["describe", "translate"])
+    assert reading["sensitivity"]["describe"]["max_logit_change"] > 0
+    assert reading["residual_ratio"]["translate"] > 0
+    with torch.no_grad():  # a CMT whose values ignore the action: the pathway has collapsed
+        for layer in t.model.cmt.layers:
+            layer.v.weight.zero_()
+            layer.k.weight.zero_()
+    collapsed = probe(t.model, ["describe"])
+    assert collapsed["sensitivity"]["describe"] == {"changed_share": 0.0, "max_logit_change": 0.0}
