@@ -215,24 +215,88 @@ def test_shipped_compare_configs_load(name):
     assert len(budget) == 1  # equal budgets and seeds
 
 
-def test_compare_command_writes_table_json_and_chart(tiny_dir, tmp_path):
-    from crossllm.compare import compare_command
+def test_compare_command_table_is_recomputed_from_its_predictions(tiny_dir, tmp_path, monkeypatch):
+    """Every number checked is recomputed here from what the methods generated (captured from
+    the evaluator), then found, formatted, in results.json and table.md."""
+    import math
 
+    from PIL import Image
+
+    import crossllm.compare as compare
+    from crossllm.evaluation.metrics import normalize_text
+    from crossllm.evaluation.runner import Evaluator
+    from crossllm.evaluation.signals_eval import stop_kwargs
+
+    runs, bases = [], []
+    real_evaluate, real_base = Evaluator.evaluate, compare._base_outputs
+
+    def evaluate(self, model):
+        result = real_evaluate(self, model)
+        runs.append(result.runs)
+        return result
+
+    def base_outputs(*args):
+        bases.append(real_base(*args))
+        return bases[-1]
+
+    monkeypatch.setattr(Evaluator, "evaluate", evaluate)
+    monkeypatch.setattr(compare, "_base_outputs", base_outputs)
     llm = tiny_dir("llama")
     overrides = [f"run.model.llm={llm}", "run.model.split=2", "run.data.source=synthetic", "run.train.max_steps=3",
                  "run.train.batch_size=8", "run.train.device=cpu", "run.model.action.hidden=16",
                  "run.model.cmt.ff=32", "eval.limit=4", "eval.batch_size=4", "eval.signals=[translate, execute]"]
-    table = compare_command(None, overrides, out=tmp_path / "cmp", progress=False)
+    table = compare.compare_command(None, overrides, out=tmp_path / "cmp", progress=False)
     res = json.loads((tmp_path / "cmp" / "results.json").read_text())
-    assert list(res["methods"]) == list(METHOD_NAMES)
-    for method, r in res["methods"].items():
-        assert r["training"]["steps"] == 3 and r["training"]["s_per_epoch"] > 0
+    assert list(res["methods"]) == list(METHOD_NAMES) and len(runs) == 3
+    # the base LLM's translations: computed once (same for every method), and they are what a
+    # fresh (zero-init) CrossModel, i.e. the unsplit LLM, generates
+    assert len(bases) == 1
+    translate = runs[0][("translate", "test")]
+    fresh = CrossModel.from_pretrained(str(llm), split=2).eval()
+    assert fresh.generate_text(translate.prompts, max_new_tokens=translate.max_new_tokens,
+                               **stop_kwargs(fresh)) == bases[0]
+    lo, hi = res["data"]["splits"]["test"]["joint_range_deg"]
+    assert (lo, hi) == (-100.0, 100.0)  # the synthetic set's global range
+
+    rows = {}
+    for line in table.read_text().splitlines():
+        if line.startswith("| ") and not line.startswith("| metric"):
+            label, *cells = [c.strip() for c in line.strip("|").split("|")]
+            rows[label] = cells
+    n_train = res["data"]["train_samples"]
+    assert n_train == 1080  # the synthetic set
+    for col, (method, method_runs) in enumerate(zip(METHOD_NAMES, runs)):
+        r = res["methods"][method]
+        tr, ex = method_runs[("translate", "test")], method_runs[("execute", "test")]
+        assert tr.prompts == translate.prompts and len(tr.outputs) == 4 and len(ex.predicted) == 4
+        # translate retention: share of outputs identical to the base LLM's
+        same = sum(normalize_text(a) == normalize_text(b) for a, b in zip(tr.outputs, bases[0])) / 4
         ret = r["scores"]["translate_retention"]["test"]
-        assert ret["n"] == 4 and 0 <= ret["crossmodel_vs_unsplit"]["exact_match"] <= 1
-        assert set(r["scores"]["robustness"]["test"]["patterns"]) and r["scores"]["execute"]["test"]["n"] == 4
-        assert (tmp_path / "cmp" / method / "final" / "model.safetensors").is_file()
-    lora = res["methods"]["cmt-lora"]["parameters"]
-    assert lora["lora"]["trainable"] > 0 and "lora" not in res["methods"]["cmt"]["parameters"]
-    text = table.read_text()
-    assert "| translate retention: BLEU-2 vs base LLM |" in text and all(m in text for m in METHOD_NAMES)
-    assert (tmp_path / "cmp" / "comparison.png").stat().st_size > 1000
+        assert ret["n"] == 4 and ret["crossmodel_vs_unsplit"]["exact_match"] == same
+        assert rows["translate retention: identical to base LLM %"][col] == f"{100 * same:.1f}"
+        # execute: pooled NRMSE over steps 1..T-1 and the split's range; the share of empty texts
+        sq = np.concatenate([((p[1:] - t[1:]) ** 2).ravel() for p, t in zip(ex.predicted, ex.target)])
+        nrmse = 100 * math.sqrt(sq.mean()) / (hi - lo)
+        got = r["scores"]["execute"]["test"]
+        assert got["action"]["nrmse"] == pytest.approx(nrmse, rel=1e-9) and got["n"] == 4
+        assert rows["execute: NRMSE %"][col] == f"{nrmse:.2f}"
+        empty = sum(normalize_text(o) == "" for o in ex.outputs) / 4
+        assert got["language"]["empty_share"] == empty
+        assert rows["execute: empty outputs %"][col] == f"{100 * empty:.1f}"
+        # the robustness baseline is the training phrasing: execute's own trajectories
+        assert r["scores"]["robustness"]["test"]["baseline"]["nrmse"] == pytest.approx(nrmse, rel=1e-9)
+        assert len(r["scores"]["robustness"]["test"]["patterns"]) == 9
+        # cost rows: what training reports and the model's own trainable parameters
+        ckpt = CrossModel.from_pretrained(str(tmp_path / "cmp" / method / "final"))
+        assert type(ckpt) is METHODS.get(method)
+        n_trainable = sum(p.numel() for p in ckpt.parameters() if p.requires_grad)
+        assert r["parameters"]["total"]["trainable"] == n_trainable
+        assert rows["trainable parameters"][col] == f"{n_trainable:,}"
+        assert r["training"]["steps"] == 3 and r["training"]["epochs"] == pytest.approx(3 * 8 / n_train)
+        assert rows["epochs trained"][col] == f"{3 * 8 / n_train:.2f}"
+    assert rows["of which LoRA"] == ["–"] + [f"{res['methods'][m]['parameters']['lora']['trainable']:,}"
+                                               for m in METHOD_NAMES[1:]]
+    assert res["methods"]["cmt-lora"]["parameters"]["lora"]["trainable"] > 0
+    # the chart: one panel per group of rows (language, NRMSE, retention, parameters, time)
+    with Image.open(tmp_path / "cmp" / "comparison.png") as img:
+        assert img.format == "PNG" and img.size == (round((3.6 * 5 + 2) * 110), round(4.8 * 110))
