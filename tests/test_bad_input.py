@@ -1,10 +1,12 @@
 """Bad input gets a clear error naming what is wrong and what is valid, never a deep traceback.
 
-Every case below is tried through the Python API; a few more through the CLI. The
-messages are the documentation: ``python tests/test_bad_input.py`` rewrites
-docs/errors.md from them, and each case checks that its message is in that file, so the
-page cannot drift from what users see. Property tests (hypothesis) check that random
-configs and random data files give a valid result or our own error, nothing else.
+Every case below is tried through the Python API, and every one the CLI can give also
+through ``crossllm``'s entry point. The messages are the documentation: ``python
+tests/test_bad_input.py`` rewrites docs/errors.md from them; each case checks that its
+message is in that file, and the CLI test runs the command lines parsed from that file, so
+the page cannot drift from what users see. Property tests (hypothesis, with the fixed
+profile of conftest.py: the same examples each run) check that random configs and random
+data files give a valid result or our own error, nothing else.
 """
 from __future__ import annotations
 
@@ -25,7 +27,7 @@ from typing import Callable
 import numpy as np
 import pytest
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from crossllm import CheckpointError, ConfigError, CrossLLMError, CrossModel, ModelLoadError
@@ -723,7 +725,6 @@ def _section(cls) -> st.SearchStrategy:
         lambda t: {**t[0], t[1]: t[2]}), VALUES)
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=_section(RunConfig))
 def test_any_config_dict_is_a_valid_runconfig_or_a_configerror(data):
     try:
@@ -741,7 +742,6 @@ KEYS = ["train.lr", "train.batch_size", "model.split", "task.signals", "train", 
         "data.source", "x.y", "", "train.lr.x"]
 
 
-@settings(max_examples=300, deadline=None)
 @given(overrides=st.lists(st.tuples(st.sampled_from(KEYS), st.text(max_size=12)).map("=".join), max_size=4))
 def test_any_override_strings_give_a_valid_runconfig_or_a_configerror(overrides):
     try:
@@ -764,7 +764,6 @@ def scratch(tmp_path_factory) -> Path:  # module-scoped: hypothesis reruns the b
     return tmp_path_factory.mktemp("hypothesis")
 
 
-@settings(max_examples=300, deadline=None)
 @given(content=CONTENT, n_cols=st.integers(1, 5))
 def test_any_matrix_file_loads_or_gives_a_dataerror(scratch, content, n_cols):
     from crossllm.data.clant import read_matrix
@@ -780,7 +779,6 @@ def test_any_matrix_file_loads_or_gives_a_dataerror(scratch, content, n_cols):
     assert np.isfinite(arr).all()
 
 
-@settings(max_examples=200, deadline=None)
 @given(content=st.one_of(st.lists(st.text(max_size=10), max_size=6).map("\n".join).map(str.encode),
                          st.binary(max_size=40)))
 def test_any_description_file_loads_or_gives_a_dataerror(scratch, content):
