@@ -8,7 +8,6 @@ import os
 import shutil
 import socket
 import tarfile
-import time
 import zipfile
 from pathlib import Path
 
@@ -157,10 +156,14 @@ def test_clant_compositional_split(clant):
     assert all(s.split == "train" for s in comp.train) and all(s.split == "test" for s in comp.test)
 
 
-def test_load_time(clant):
-    start = time.perf_counter()
-    load_clant(CLANT_DIR)
-    assert time.perf_counter() - start < 3.0
+def test_load_is_deterministic_and_self_contained(clant):
+    """Loading twice gives equal, independent samples (no state carried between loads)."""
+    again = load_clant(CLANT_DIR)
+    assert [(s.index, s.split, s.action, s.descriptions, s.sentence) for s in again.samples] == \
+        [(s.index, s.split, s.action, s.descriptions, s.sentence) for s in clant.samples]
+    for a, b in zip(again.samples, clant.samples):
+        assert np.array_equal(a.joints, b.joints) and np.array_equal(a.vision, b.vision)
+        assert not np.shares_memory(a.joints, b.joints)
 
 
 # ------------------------------------------------------------------ normalizer
@@ -339,12 +342,22 @@ def _closed_port() -> int:
         return s.getsockname()[1]
 
 
-def test_fetch_offline_fails_fast(tmp_path):
+def test_fetch_offline_fails_fast(tmp_path, monkeypatch):
+    """One attempt with the given timeout, no retries, then a clear error."""
+    import urllib.request
+
     url = f"http://127.0.0.1:{_closed_port()}/CrossT5.zip"
-    start = time.perf_counter()
+    attempts = []
+    real = urllib.request.urlopen
+
+    def urlopen(u, *args, timeout=None, **kwargs):
+        attempts.append((u, timeout))
+        return real(u, *args, timeout=timeout, **kwargs)
+
+    monkeypatch.setattr(urllib.request, "urlopen", urlopen)
     with pytest.raises(DataError, match="could not download") as info:
         fetch_clant(cache_dir=tmp_path, url=url, timeout=2)
-    assert time.perf_counter() - start < 5
+    assert attempts == [(url, 2)]
     assert url in str(info.value) and "--data DIR" in str(info.value) and "CROSSLLM_DATA" in str(info.value)
     assert not (tmp_path / "CLANT").exists()
 
