@@ -117,6 +117,7 @@ class DataConfig:
     source: Optional[str] = None  # directory, "synthetic", "auto" (CLANT if found, else synthetic), or None (CROSSLLM_DATA / cache)
     split_scheme: str = "published"  # or "compositional"
     normalization: str = "train"  # statistics from "train" or "train+test" (the paper, leaks test data)
+    vision_scaling: str = "minmax"  # or "standard" (z-scores; vision is an input only, never a target)
     replace_hyphens: bool = True  # "slide-to-left" -> "slide to left" (the original did this for T5)
     max_language_tokens: int = 192  # longer inputs are truncated with a warning (chat-templated prompts are long)
     synthetic_seed: int = 0
@@ -127,6 +128,8 @@ class DataConfig:
         _check(self.normalization in ("train", "train+test"),
                f"data.normalization must be 'train' or 'train+test', got {self.normalization!r}")
         _check(self.max_language_tokens >= 4, "data.max_language_tokens must be >= 4")
+        _check(self.vision_scaling in ("minmax", "standard"),
+               f"data.vision_scaling must be 'minmax' or 'standard', got {self.vision_scaling!r}")
         _check(self.synthetic_seed >= 0, f"data.synthetic_seed must be >= 0, got {self.synthetic_seed}")
 
 

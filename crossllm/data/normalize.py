@@ -112,7 +112,17 @@ class MinMaxNormalizer:
         return f"MinMaxNormalizer(n_features={self.n_features if self.fitted else None})"
 
 
-def fit_normalizers(dataset: ActionDataset, source: str = "train") -> dict[str, MinMaxNormalizer]:
+def standard_scaler(arrays: Iterable[np.ndarray]) -> MinMaxNormalizer:
+    """z-scores as a MinMaxNormalizer on (mean - std, mean + std): the same class and JSON, for
+    inputs that are never a tanh target (vision). CLANT's per-sample scene differences, which
+    carry the cube colours, span ~0.2 of the min/max range but ~0.5 standard deviations."""
+    data = np.concatenate([np.asarray(a, dtype=np.float64).reshape(-1, np.shape(a)[-1]) for a in arrays])
+    mean, std = data.mean(axis=0), data.std(axis=0)
+    return MinMaxNormalizer(mean - std, mean + std)
+
+
+def fit_normalizers(dataset: ActionDataset, source: str = "train",
+                    vision_scaling: str = "minmax") -> dict[str, MinMaxNormalizer]:
     """Fit {"joints": ..., "vision": ...} normalizers on `dataset`.
 
     source="train" uses the training split only (the sound choice).
@@ -127,5 +137,6 @@ def fit_normalizers(dataset: ActionDataset, source: str = "train") -> dict[str, 
         raise ValueError(f"{dataset.name} has no samples in {source!r} to fit normalizers on")
     return {
         "joints": MinMaxNormalizer().fit(s.joints for s in samples),
-        "vision": MinMaxNormalizer().fit(s.vision for s in samples),
+        "vision": (standard_scaler(s.vision for s in samples) if vision_scaling == "standard"
+                   else MinMaxNormalizer().fit(s.vision for s in samples)),
     }
