@@ -55,11 +55,12 @@ def _bleu(b):
 
 def test_eval_writes_every_file_with_the_documented_schema(evaluated):
     out, m = evaluated
-    pngs = ["curves.png", "robustness_test.png", "robustness_train.png"] + [
+    pngs = ["curves.png", "progress.png", "robustness_test.png", "robustness_train.png"] + [
         f"trajectories_{s}_{p}.png" for s in ("execute", "repeat_action") for p in ("train", "test")]
     for name in pngs:
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     assert set(m["files"]) == set(pngs) | {"metrics.json", "report.md", "predictions.jsonl"}
+    assert m["schema_version"] == 2
     assert set(m) == {"schema_version", *SIGNALS, "translate_retention", "robustness", "parameters", "checkpoint",
                       "data", "training", "evaluation", "checkpoints", "files"}
     for signal in SIGNALS:
@@ -68,6 +69,19 @@ def test_eval_writes_every_file_with_the_documented_schema(evaluated):
             assert e["n"] == LIMIT
             lang = e["language"]
             _share(lang["empty_share"])
+            sens = e.get("sensitivity")
+            if signal in ("describe", "repeat_action"):
+                assert set(sens) == {"n", "action_sensitivity", "distinct_outputs"}
+                assert 1 <= sens["distinct_outputs"] <= LIMIT and 0 <= sens["n"] <= LIMIT
+                if sens["n"]:
+                    _share(sens["action_sensitivity"])
+            elif signal == "execute":
+                assert set(sens) == {"n", "command_following", "trajectory_change"}
+                if sens["n"]:
+                    _share(sens["command_following"])
+                    assert sens["trajectory_change"] >= 0
+            else:
+                assert sens is None
             if signal in ("execute", "repeat_action"):
                 assert lang["target"] == "empty" and set(lang) == {"target", "empty_share"}
                 assert set(e["judge"]) == {"n", "action_ok", "successful", "perfect"}
@@ -101,6 +115,7 @@ def test_eval_writes_every_file_with_the_documented_schema(evaluated):
     for heading in ("## Parameters", "## Training", "## Signals (test)", "## Translate retention",
                     "## Robustness (test, execute)", "## Over checkpoints (test)"):
         assert heading in report
+    assert "| action sensitivity % | distinct outputs | command following % | trajectory change % |" in report
     assert "| `Would you please {verb} the {colour} cube` |" in report
 
 
@@ -130,23 +145,228 @@ def fresh(tiny_dir):
     return model, ds
 
 
+def _nico_task(model, ds):
+    import crossllm.tasks  # noqa: F401
+    from crossllm.config import RunConfig
+    from crossllm.tasks import TASKS
+
+    return TASKS.get("nico")(RunConfig(model=model.config), ds, model)
+
+
+def _sample_of(model, ds, signal: str, frames: str = "all"):
+    """``sample_of(actions) -> test positions``: which test sample each row of an ActionBatch is
+    (describe / repeat action: the whole action; execute: its first frame, i.e. the scene)."""
+    task = _nico_task(model, ds)
+    idx = list(range(len(ds.test)))
+    b = task.batch(signal, "test", idx, None, variant=0)
+
+    def key(a, r):
+        n = int(a.lengths[r]) if frames == "all" else 1
+        return a.features[r, :n].cpu().numpy().tobytes()
+
+    table = {key(b.action, i): i for i in idx}
+    if frames == "all":
+        assert len(table) == len(idx)  # every sample's action is distinct
+    return lambda actions: [table[key(actions, r)] for r in range(len(actions))]
+
+
+def _fake_generate(model, ds, text_of):
+    """A describe ``generate_text`` whose output for each row is ``text_of(test position of its
+    action)``: a deterministic function of the action input, whatever the batching."""
+    sample_of = _sample_of(model, ds, "describe")
+
+    def generate(prompts, actions=None, max_new_tokens=32, **_):
+        return [text_of(i) for i in sample_of(actions)]
+
+    return generate
+
+
+def _canonical(s):
+    return s.descriptions[0].replace("-", " ")
+
+
+def _hand_partner(keys, p):
+    """The nearest later position (cyclically) with another key, else p."""
+    n = len(keys)
+    return next(((p + k) % n for k in range(1, n) if keys[(p + k) % n] != keys[p]), p)
+
+
 def test_accuracy_counts_whitespace_normalised_exact_matches(fresh, monkeypatch):
     model, ds = fresh
-    idx = select_indices(len(ds.test), None)
     outputs = []
-    for k, s in enumerate(ds.test[i] for i in idx):  # right / right with odd spacing / a synonym / wrong
-        canonical, synonym = s.descriptions[0].replace("-", " "), s.descriptions[1].replace("-", " ")
+    for k, s in enumerate(ds.test):  # right / right with odd spacing / a synonym / wrong
+        canonical, synonym = _canonical(s), s.descriptions[1].replace("-", " ")
         outputs.append([canonical, f"  {canonical.replace(' ', '   ')} ", synonym, "wrong"][k % 4])
-    queue = list(outputs)
-
-    def fake_generate(prompts, actions=None, max_new_tokens=32, **_):
-        return [queue.pop(0) for _ in prompts]
-
-    monkeypatch.setattr(model, "generate_text", fake_generate)
+    monkeypatch.setattr(model, "generate_text", _fake_generate(model, ds, outputs.__getitem__))
     got = evaluate(model, ds, split="test", signals=["describe"], batch_size=5, progress=False)
     lang = got["describe"]["test"]["language"]
     assert lang["sentence_accuracy"] == pytest.approx(6 / 12)
     assert lang["sentence_accuracy_any_variant"] == pytest.approx(9 / 12)
+    # sensitivity by hand: with its partner's action a sample gets the partner's output
+    keys = [_canonical(s) for s in ds.test]
+    partner = [_hand_partner(keys, p) for p in range(len(keys))]
+    norm = lambda t: " ".join(t.split())  # noqa: E731
+    changed = [norm(outputs[p]) != norm(outputs[q]) for p, q in enumerate(partner) if q != p]
+    sens = got["describe"]["test"]["sensitivity"]
+    assert sens["n"] == len(changed) == 12
+    assert sens["action_sensitivity"] == pytest.approx(np.mean(changed))
+    assert sens["distinct_outputs"] == len({norm(o) for o in outputs})
+
+
+def test_constant_describe_outputs_have_zero_action_sensitivity(fresh, monkeypatch):
+    """A collapsed action pathway: the same text whatever the action. BLEU / accuracy can look
+    fine (one in a few samples is right); only the sensitivity shows it."""
+    model, ds = fresh
+    common = _canonical(ds.test[0])
+    monkeypatch.setattr(model, "generate_text", _fake_generate(model, ds, lambda i: common))
+    got = evaluate(model, ds, split="test", signals=["describe"], progress=False)["describe"]["test"]
+    assert got["language"]["sentence_accuracy"] > 0  # the constant is right for some samples
+    assert got["sensitivity"] == {"n": 12, "action_sensitivity": 0.0, "distinct_outputs": 1}
+
+
+def test_outputs_that_read_the_action_have_full_sensitivity(fresh, monkeypatch):
+    model, ds = fresh
+    monkeypatch.setattr(model, "generate_text", _fake_generate(model, ds, lambda i: _canonical(ds.test[i])))
+    got = evaluate(model, ds, split="test", signals=["describe"], progress=False)["describe"]["test"]
+    assert got["language"]["sentence_accuracy"] == 1.0
+    assert got["sensitivity"] == {"n": 12, "action_sensitivity": 1.0,
+                                  "distinct_outputs": len({_canonical(s) for s in ds.test})}
+    # only the verb read from the action: changes only where the partner's verb differs
+    monkeypatch.setattr(model, "generate_text", _fake_generate(model, ds, lambda i: ds.test[i].verb))
+    got = evaluate(model, ds, split="test", signals=["describe"], progress=False)["describe"]["test"]
+    keys = [_canonical(s) for s in ds.test]
+    hand = np.mean([ds.test[p].verb != ds.test[_hand_partner(keys, p)].verb for p in range(12)])
+    assert 0 < hand < 1 and got["sensitivity"]["action_sensitivity"] == pytest.approx(hand)
+
+
+def test_command_following_of_a_perfect_and_of_a_command_blind_executor(fresh, monkeypatch):
+    from crossllm.evaluation.judge import expected_action
+    from crossllm.evaluation.signals_eval import reference_trajectories
+
+    model, ds = fresh
+    refs = reference_trajectories(ds)
+    scene_of = _sample_of(model, ds, "execute", frames="first")
+
+    def perfect(prompts, actions=None, **_):  # does what the words say, in the scene it sees
+        out = []
+        for r, (prompt, i) in enumerate(zip(prompts, scene_of(actions))):
+            words = prompt.split(": ", 1)[1].split()
+            code = expected_action("-".join(words[:-1]), words[-1], ds.test[i].arrangement)
+            out.append(refs[code][: int(actions.lengths[r])].astype(np.float64))
+        return out
+
+    monkeypatch.setattr(model, "act", perfect)
+    got = evaluate(model, ds, split="test", signals=["execute"], progress=False)["execute"]["test"]
+    sens = got["sensitivity"]
+    assert sens["n"] >= 6 and sens["command_following"] == 1.0 and sens["trajectory_change"] > 1.0
+
+    def blind(prompts, actions=None, **_):  # ignores the command
+        return [np.zeros((int(n), 10)) for n in actions.lengths]
+
+    monkeypatch.setattr(model, "act", blind)
+    sens = evaluate(model, ds, split="test", signals=["execute"], progress=False)["execute"]["test"]["sensitivity"]
+    assert sens["trajectory_change"] == 0.0
+
+
+def test_evaluation_generates_only_what_it_scores(fresh, monkeypatch):
+    """execute / repeat action (empty target): 2 tokens; robustness patterns: no text at all;
+    describe / repeat action: the signal's own pass + the swapped pass, nothing more."""
+    model, ds = fresh
+    calls: list[tuple[int, int]] = []
+
+    def counting(prompts, actions=None, max_new_tokens=32, **_):
+        calls.append((len(prompts), max_new_tokens))
+        return [""] * len(prompts)
+
+    monkeypatch.setattr(model, "generate_text", counting)
+    seen = {}
+    for signal in ("describe", "execute", "repeat_action"):
+        calls.clear()
+        evaluate(model, ds, split="test", signals=[signal], robustness=signal == "execute", batch_size=5,
+                 progress=False)
+        seen[signal] = list(calls)
+    longest = max(len(model.tokenizer(_canonical(s), add_special_tokens=False)["input_ids"]) for s in ds.test)
+    assert {t for _, t in seen["describe"]} == {longest + 8}
+    for signal in ("execute", "repeat_action"):
+        assert {t for _, t in seen[signal]} == {2}, signal
+    assert sum(n for n, _ in seen["describe"]) == 2 * 12  # own outputs + swapped actions
+    assert sum(n for n, _ in seen["repeat_action"]) == 2 * 12
+    # execute with --robustness (9 patterns + baseline): only the signal's own 12 rows
+    assert sum(n for n, _ in seen["execute"]) == 12
+
+
+def test_generation_stops_once_every_row_has_ended(fresh):
+    """An LLM that says EOS at once: one decoder step per batch, not max_new_tokens."""
+    model, ds = fresh
+    from crossllm.evaluation.signals_eval import run_signal
+
+    task = _nico_task(model, ds)
+    calls = [0]
+    hook = model.llm.lm_head.register_forward_hook(lambda *a: calls.__setitem__(0, calls[0] + 1))
+    bias = model.llm.lm_head.register_forward_hook(
+        lambda mod, inp, out: out + 1e4 * torch.nn.functional.one_hot(
+            torch.tensor(model.tokenizer.eos_token_id), out.shape[-1]).to(out.dtype))
+    saved = model.llm.generation_config.eos_token_id
+    try:
+        for eos in (saved, None):  # None: a generation config without EOS gets the tokenizer's
+            model.llm.generation_config.eos_token_id = eos
+            calls[0] = 0
+            run = run_signal(model, task, "translate", "test", list(range(12)), 6, max_new_tokens=40, progress=False)
+            assert run.outputs == [""] * 12 and calls[0] == 2, (eos, calls[0])  # 2 batches x 1 step
+    finally:
+        model.llm.generation_config.eos_token_id = saved
+        hook.remove()
+        bias.remove()
+
+
+def test_length_sorted_batches_keep_the_sample_order(fresh):
+    from crossllm.evaluation.signals_eval import length_order, run_signal
+
+    model, ds = fresh
+    task = _nico_task(model, ds)
+    idx = [11, 0, 5, 3, 8, 1, 9]
+    run = run_signal(model, task, "translate", "test", idx, 3, max_new_tokens=6, progress=False)
+    lengths = [len(model.tokenizer(p)["input_ids"]) for p in run.prompts]
+    assert len(set(lengths)) > 1 and length_order(model, run.prompts) != list(range(len(idx)))
+    one = [run_signal(model, task, "translate", "test", [i], 1, max_new_tokens=6, progress=False) for i in idx]
+    assert run.prompts == [r.prompts[0] for r in one]
+    assert run.outputs == [r.outputs[0] for r in one]
+    for a, t, r in zip(run.predicted, run.target, one):
+        np.testing.assert_allclose(a, r.predicted[0], atol=1e-4)
+        np.testing.assert_array_equal(t, r.target[0])
+
+
+def test_progress_plot_draws_the_metrics_json_numbers(evaluated, tmp_path):
+    from crossllm.evaluation.plots import plot_progress
+
+    out, m = evaluated
+    assert "progress.png" in m["files"] and len(m["checkpoints"]) == 2
+    drawn = plot_progress(m["checkpoints"], ["train", "test"], tmp_path / "p.png")
+    for split in ("train", "test"):
+        def pts(*path):
+            return [(float(c["step"]), _dig(c, split, path)) for c in m["checkpoints"]]
+
+        assert drawn[split]["describe_accuracy_any_variant"] == pts("describe", "language",
+                                                                     "sentence_accuracy_any_variant")
+        got = drawn[split].get("describe_action_sensitivity", [])
+        want = [p for p in pts("describe", "sensitivity", "action_sensitivity") if p[1] is not None]
+        assert got == want
+        assert drawn[split]["translate_identical"] == [
+            (float(c["step"]), c["translate_retention"][split]["crossmodel_vs_unsplit"]["exact_match"])
+            for c in m["checkpoints"]]
+        bleu = drawn[split]["translate_bleu2"]
+        assert [s for s, _ in bleu] == [float(c["step"]) for c in m["checkpoints"]]
+        retained = [c["translate_retention"][split]["crossmodel_vs_unsplit"] for c in m["checkpoints"]]
+        assert [v for _, v in bleu] == pytest.approx([r["bleu2"]["corpus"] / 100 for r in retained])
+    assert [s for s, _ in drawn["test"]["translate_identical"]] == [2.0, 4.0]
+
+
+def _dig(checkpoint, split, path):
+    signal, *rest = path
+    value = checkpoint[signal][split]
+    for k in rest:
+        value = value[k]
+    return value
 
 
 def test_fresh_model_retains_translation_exactly_and_a_changed_one_does_not(fresh):
