@@ -85,4 +85,5 @@ def test_compare_configs_methods_and_budget(name, steps, batch, limit):
         assert (run.model.llm, run.model.split) == ("smollm2-135m-instruct", 15)
     if name == "compare":
         own = load_config(CONFIGS_DIR / "smollm2-135m.yaml").train
-        assert (own.max_steps, own.batch_size) == (steps, batch)
+        assert (own.max_steps, own.batch_size) == (steps, batch), (
+            "compare.yaml says its methods train the smollm2-135m.yaml budget: change both (and the comment)")
