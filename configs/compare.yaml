@@ -1,19 +1,27 @@
 # The full baseline comparison on SmolLM2-135M-Instruct (offline): every method trains
-# the smollm2-135m.yaml budget (1200 steps of batch 16, about 18 epochs of CLANT) with the
-# same seed, then is evaluated on the whole test split with the 9 robustness patterns.
-# Meant for a GPU (or a long CPU run); configs/compare-quick.yaml is the minutes version.
+# the smollm2-135m.yaml budget (600 steps of batch 16, about 9 epochs of CLANT) with its
+# recipe and the same seed, then is evaluated on the whole test split with the 9 robustness
+# patterns. About 30 minutes per method on 2 CPU cores; configs/compare-quick.yaml is the
+# minutes version.
 methods: [cmt, lora-early-fusion, cmt-lora]
 run:
   model:
     llm: smollm2-135m-instruct
     split: 15
+    cmt: {null_baseline: true, residual_init: random}
     lora: {rank: 8, alpha: 16, dropout: 0.05, soft_prompts: 4}
-  data: {source: auto}
-  task: {name: nico, preset: original-code}
-  train: {max_steps: 1200, batch_size: 16, lr: 1.0e-3, loss: mixed, eval_every: 5, save_every: 5,
-          schedule: cosine, warmup_steps: 50, seed: 0}
+  data: {source: auto, vision_scaling: standard}
+  task:
+    name: nico
+    signals: {translate: 0.05, describe: 0.6, execute: 0.15, repeat_action: 0.15, repeat_language: 0.05}
+  train: {max_steps: 600, batch_size: 16, lr: 3.0e-4, loss: mixed, eval_every: 2, save_every: 2,
+          schedule: cosine, warmup_steps: 50, seed: 0,
+          lr_scale: {action_decoder: 3.0, action_encoder: 2.0}}
 # Method-specific knobs, e.g. {cmt-lora: ["train.lr=5.0e-4"]}; the budget (steps, batch,
-# seed, data, task) stays shared and cannot be overridden here. Equal everything by default.
-per_method: {}
+# seed, data, task) stays shared and cannot be overridden here. The CMT methods get the
+# recipe's faster W and action reader:
+per_method:
+  cmt: ["train.lr_scale={cmt.residual: 10.0, action_decoder: 3.0, action_encoder: 2.0, cmt.action_in: 2.0}"]
+  cmt-lora: ["train.lr_scale={cmt.residual: 10.0, action_decoder: 3.0, action_encoder: 2.0, cmt.action_in: 2.0}"]
 eval: {split: test, limit: null, batch_size: 32, robustness: true}
 out: runs/compare

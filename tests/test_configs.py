@@ -68,15 +68,16 @@ def test_smollm2_configs_use_the_offline_alias(name):
     assert cfg.train.max_steps and cfg.train.max_steps >= 1
 
 
-@pytest.mark.parametrize("name, steps, batch, limit", [("compare", 1200, 16, None), ("compare-quick", 40, 8, 12)])
+@pytest.mark.parametrize("name, steps, batch, limit", [("compare", 600, 16, None), ("compare-quick", 40, 8, 12)])
 def test_compare_configs_methods_and_budget(name, steps, batch, limit):
-    """compare.yaml: every method, the smollm2-135m.yaml budget (1200 steps of batch 16), the
+    """compare.yaml: every method, the smollm2-135m.yaml budget (600 steps of batch 16), the
     whole test split with robustness; compare-quick.yaml: 40 steps of batch 8, 12 samples."""
     from crossllm.compare import load_compare_config
 
     cfg = load_compare_config(CONFIGS_DIR / f"{name}.yaml")
     assert cfg.methods == ["cmt", "lora-early-fusion", "cmt-lora"] == list(METHODS)
-    assert cfg.per_method == {}  # equal everything by default
+    # only the CMT's own learning-rate split differs between methods (early fusion has no W)
+    assert all(o.startswith("train.lr_scale=") for v in cfg.per_method.values() for o in v)
     assert (cfg.eval.split, cfg.eval.limit, cfg.eval.robustness) == ("test", limit, True)
     runs = {m: cfg.method_run(m, f"x/{m}") for m in cfg.methods}
     for method, run in runs.items():

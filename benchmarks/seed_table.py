@@ -1,0 +1,67 @@
+"""Mean and spread over seeds of the figures issue #10 targets, from ``crossllm eval`` outputs.
+
+    python benchmarks/seed_table.py runs/s0/eval-final/metrics.json runs/s1/... runs/s2/...
+
+Prints a Markdown table: one row per figure, the per-seed values, mean and (max - min).
+"""
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+
+
+def _get(m: dict, *path, default=None):
+    for p in path:
+        if not isinstance(m, dict) or p not in m:
+            return default
+        m = m[p]
+    return m
+
+
+ROWS = [
+    ("describe, any variant (%)", lambda m: 100 * _get(m, "describe", "test", "language", "sentence_accuracy_any_variant")),
+    ("describe, canonical (%)", lambda m: 100 * _get(m, "describe", "test", "language", "sentence_accuracy")),
+    ("describe action sensitivity (%)", lambda m: 100 * _get(m, "describe", "test", "sensitivity", "action_sensitivity")),
+    ("describe distinct outputs", lambda m: _get(m, "describe", "test", "sensitivity", "distinct_outputs")),
+    ("translate identical vs own output (%)",
+     lambda m: 100 * _get(m, "translate_retention", "test", "crossmodel_vs_unsplit", "exact_match")),
+    ("translate BLEU-2 vs own output",
+     lambda m: _get(m, "translate_retention", "test", "crossmodel_vs_unsplit", "bleu2", "corpus")),
+    ("translate BLEU-2 vs reference (model / frozen LLM)",
+     lambda m: f'{_get(m, "translate_retention", "test", "crossmodel_vs_reference", "bleu2", "corpus"):.1f} / '
+               f'{_get(m, "translate_retention", "test", "unsplit_vs_reference", "bleu2", "corpus"):.1f}'),
+    ("execute NRMSE (%)", lambda m: _get(m, "execute", "test", "action", "nrmse")),
+    ("execute successful (%)", lambda m: 100 * _get(m, "execute", "test", "judge", "successful")),
+    ("execute perfect (%)", lambda m: 100 * _get(m, "execute", "test", "judge", "perfect")),
+    ("execute command following (%)", lambda m: 100 * (_get(m, "execute", "test", "sensitivity", "command_following") or 0)),
+    ("repeat action NRMSE (%)", lambda m: _get(m, "repeat_action", "test", "action", "nrmse")),
+    ("repeat language, exact (%)", lambda m: 100 * _get(m, "repeat_language", "test", "language", "sentence_accuracy")),
+    ("9 phrasings: successful, mean (%)", lambda m: 100 * float(np.mean(
+        [p["successful"] for p in _get(m, "robustness", "test", "patterns").values()]))),
+    ("9 phrasings: successful, worst (%)", lambda m: 100 * min(
+        p["successful"] for p in _get(m, "robustness", "test", "patterns").values())),
+]
+
+
+def main(paths: list[str]) -> None:
+    metrics = [json.loads(open(p).read()) for p in paths]
+    print("| figure | " + " | ".join(f"seed {i}" for i in range(len(paths))) + " | mean | spread |")
+    print("|---|" + "---:|" * (len(paths) + 2))
+    for name, fn in ROWS:
+        vals = []
+        for m in metrics:
+            try:
+                vals.append(fn(m))
+            except (TypeError, KeyError, AttributeError):
+                vals.append(None)
+        nums = [v for v in vals if isinstance(v, (int, float))]
+        cells = [("–" if v is None else (v if isinstance(v, str) else f"{v:.1f}")) for v in vals]
+        mean = f"{np.mean(nums):.1f}" if len(nums) == len(vals) and nums else ""
+        spread = f"{max(nums) - min(nums):.1f}" if len(nums) == len(vals) and nums else ""
+        print(f"| {name} | " + " | ".join(cells) + f" | {mean} | {spread} |")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
