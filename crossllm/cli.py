@@ -42,10 +42,12 @@ def train(
     resume: bool = typer.Option(False, help="Continue from the newest valid checkpoint in --out."),
     set_: List[str] = typer.Option([], "--set", help="Override any config key: --set train.lr=1e-4 (repeatable)."),
     quiet: bool = typer.Option(False, help="No progress bar."),
+    show: bool = typer.Option(True, help="After training, print a few test samples per signal."),
 ):
     """Train the inserted modules (CMT + action model) of a frozen LLM."""
     from .config import load_config
-    from .train import train as run
+    from .evaluation.showcase import showcase
+    from .train import Trainer
 
     flags = {"model.llm": llm, "model.split": split, "data.source": data, "train.epochs": epochs,
              "train.max_steps": max_steps, "train.batch_size": batch_size, "out": out}
@@ -54,9 +56,12 @@ def train(
     cache = cfg.train.cache_dir
     typer.echo(f"writing to {Path(cfg.out).expanduser().resolve()}"  # nothing is written outside these
                + (f" and the cache {Path(cache).expanduser().resolve()}" if cache else ""))
-    result = run(cfg, resume=resume, progress=not quiet)
+    trainer = Trainer(cfg, progress=not quiet)
+    result = trainer.fit(resume=resume)
     typer.echo(f"trained {result.step} steps ({result.epoch:.2f} epochs) in {result.wall_time:.1f} s; "
                f"checkpoint: {result.final_checkpoint}")
+    if show and result.final_checkpoint is not None:  # what the model now does, on a few test samples
+        typer.echo(showcase(trainer.model, trainer.task, checkpoint=str(result.final_checkpoint)))
 
 
 @app.command("eval")

@@ -12,7 +12,8 @@ from pathlib import Path
 
 from crossllm import CrossModel, load_config
 from crossllm.evaluation.runner import evaluate_command, load_eval_dataset
-from crossllm.train import train
+from crossllm.evaluation.showcase import showcase
+from crossllm.train import Trainer
 
 from _tiny import TINY, tiny_overrides  # the seconds-long smoke-test mode (CROSSLLM_EXAMPLE_TINY=1)
 
@@ -22,8 +23,10 @@ ROOT = Path(__file__).resolve().parents[1]
 def main() -> None:
     # 1. Train: only the CMT and the LSTM action model learn; the LLM stays frozen.
     cfg = load_config(ROOT / "configs" / "quickstart.yaml", tiny_overrides("llama") if TINY else [])
-    result = train(cfg, progress=not TINY)
+    trainer = Trainer(cfg, progress=not TINY)
+    result = trainer.fit()
     print(f"trained {result.step} steps in {result.wall_time:.1f} s -> {result.final_checkpoint}")
+    print(showcase(trainer.model, trainer.task, checkpoint=str(result.final_checkpoint)))  # a few test samples
 
     # 2. Use it: a checkpoint directory loads like any model (the base LLM is found again by name).
     model = CrossModel.from_pretrained(str(result.final_checkpoint))

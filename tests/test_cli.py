@@ -21,6 +21,11 @@ def test_train_quickstart_end_to_end(tiny_dir, tmp_path):
                               "--quiet", *TINY])
     assert res.exit_code == 0, res.output
     assert "trained 6 steps" in res.output
+    # then it shows what the model does: a row per signal and sample, and the eval command
+    table = [line for line in res.output.splitlines() if line.startswith("| ") and "signal" not in line]
+    assert {line.split("|")[1].strip() for line in table} == {"translate", "describe", "execute", "repeat_action",
+                                                               "repeat_language"}
+    assert f"crossllm eval --checkpoint {out / 'final'}" in res.output
     m = CrossModel.from_pretrained(str(out / "final"))
     assert m.config.split == 2 and m.config_model_type == "llama"
     assert (out / "metrics.jsonl").is_file() and (out / "config.yaml").is_file()

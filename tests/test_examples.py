@@ -11,7 +11,7 @@ import pytest
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 # What each example prints last when it got through training and evaluation.
 EXPECTED = {
-    "quickstart.py": ["trained 4 steps", "describe -> ", "repeat action -> ", "report.md"],
+    "quickstart.py": ["trained 4 steps", "| describe | describe: |", "describe -> ", "repeat action -> ", "report.md"],
     "reproduce_crosst5.py": ["describe: accuracy", "execute: NRMSE", "translation kept", "Drag red", "report.md"],
     "smollm2_offline.py": ["step     2:", "step     4:", "curves.png"],
     "custom_task.py": ["baseline 'pull red'", "Would you please pull the red cube"],
