@@ -65,3 +65,12 @@ def tiny_dir(tmp_path_factory):
         return cache[family]
 
     return get
+
+
+@pytest.fixture(autouse=True)
+def _no_unsplit_cache(monkeypatch):
+    """The frozen LLM's translations are cached on disk between evaluations; tests measure
+    generation itself, so they start without it (tests/test_recipe.py tests the cache)."""
+    from crossllm.evaluation import retention
+
+    monkeypatch.setattr(retention, "_cache_file", lambda *args, **kwargs: None)

@@ -9,6 +9,7 @@ from crossllm import load_config
 from crossllm.errors import ConfigError
 from crossllm.modeling import CrossModel
 from crossllm.tasks.base import language_ce
+from crossllm.evaluation.retention import _cache_file as REAL_CACHE_FILE
 from crossllm.train import Trainer, param_groups
 
 
@@ -117,3 +118,21 @@ def test_action_probe_sees_a_collapsed_and_a_reading_model(tiny_dir, tmp_path):
             layer.k.weight.zero_()
     collapsed = probe(t.model, ["describe"])
     assert collapsed["sensitivity"]["describe"] == {"changed_share": 0.0, "max_logit_change": 0.0}
+
+
+def test_unsplit_outputs_are_cached_by_llm_prompts_and_budget(tiny_dir, tmp_path, monkeypatch):
+    from crossllm.evaluation import retention
+
+    monkeypatch.setattr(retention, "_cache_file", REAL_CACHE_FILE)
+    monkeypatch.setenv("CROSSLLM_CACHE", str(tmp_path))
+    m = CrossModel.from_pretrained(str(tiny_dir("llama")))
+    prompts = ["translate: the house", "push red"]
+    first = retention.generate_unsplit_batched(m, prompts, 5, 8, progress=False)
+    files = list((tmp_path / "unsplit").glob("*.json"))
+    assert len(files) == 1
+    calls = []
+    monkeypatch.setattr(retention, "_generate_unsplit_batched", lambda *a, **k: calls.append(a) or ["x", "y"])
+    assert retention.generate_unsplit_batched(m, prompts, 5, 8, progress=False) == first and not calls
+    assert retention.generate_unsplit_batched(m, prompts, 6, 8, progress=False) == ["x", "y"]  # other budget
+    files[0].write_text("not json")  # damaged: generated again, not trusted
+    assert retention.generate_unsplit_batched(m, prompts, 5, 8, progress=False) == ["x", "y"]

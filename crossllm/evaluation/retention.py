@@ -7,7 +7,11 @@ is what training changed.
 """
 from __future__ import annotations
 
+import hashlib
+import json
+import os
 from collections.abc import Sequence
+from pathlib import Path
 from contextlib import nullcontext
 
 import torch
@@ -33,10 +37,50 @@ def generate_unsplit(model, prompts: Sequence[str], max_new_tokens: int) -> list
     return [s.strip() for s in model.tokenizer.batch_decode(ids, skip_special_tokens=True)]
 
 
+def _cache_file(model, prompts: list[str], max_new_tokens: int) -> Path | None:
+    """Where the frozen LLM's own outputs for these prompts are kept: they depend on the base
+    LLM, its dtype and the prompts only, so every checkpoint and seed of a study shares them
+    (the full CLANT test split takes minutes per evaluation on a CPU)."""
+    from crossllm.checkpoint import llm_fingerprint
+    from crossllm.data.fetch import default_cache_dir
+
+    resolved = getattr(model, "resolved", None)
+    if resolved is None:
+        return None
+    key = json.dumps({"path": str(Path(resolved.path).expanduser().resolve()) if Path(resolved.path).exists()
+                      else resolved.path, "gguf": resolved.gguf_file, "revision": model.config.revision,
+                      "dtype": model.config.dtype, "llm": llm_fingerprint(model.llm), "prompts": prompts,
+                      "max_new_tokens": max_new_tokens, "version": 1}, sort_keys=True)
+    return default_cache_dir() / "unsplit" / f"{hashlib.sha256(key.encode()).hexdigest()[:32]}.json"
+
+
 def generate_unsplit_batched(model, prompts: Sequence[str], max_new_tokens: int, batch_size: int,
                              progress: bool = True, desc: str = "unsplit LLM") -> list[str]:
-    """``generate_unsplit`` in batches of similar prompt length; outputs in the order of ``prompts``."""
+    """``generate_unsplit`` in batches of similar prompt length; outputs in the order of ``prompts``.
+    Cached on disk (JSON, ``$CROSSLLM_CACHE/unsplit``) by base LLM, prompts and token budget."""
     prompts = list(prompts)
+    cache = _cache_file(model, prompts, max_new_tokens)
+    if cache is not None and cache.is_file():
+        try:
+            saved = json.loads(cache.read_text(encoding="utf-8"))
+            if isinstance(saved, list) and len(saved) == len(prompts) and all(isinstance(x, str) for x in saved):
+                return saved
+        except (OSError, ValueError):
+            pass  # unreadable: generate again and rewrite it
+    out = _generate_unsplit_batched(model, prompts, max_new_tokens, batch_size, progress, desc)
+    if cache is not None:
+        try:
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            tmp = cache.with_suffix(f".tmp-{os.getpid()}")
+            tmp.write_text(json.dumps(out), encoding="utf-8")
+            tmp.replace(cache)
+        except OSError:
+            pass  # a read-only cache only costs time
+    return out
+
+
+def _generate_unsplit_batched(model, prompts: list[str], max_new_tokens: int, batch_size: int,
+                              progress: bool, desc: str) -> list[str]:
     out: list[str] = [""] * len(prompts)
     for rows in tqdm(list(chunks(length_order(model, prompts), batch_size)), desc=desc, disable=not progress,
                      leave=False):
