@@ -71,10 +71,12 @@ class CrossModel(nn.Module):
         self.config = config
         self.resolved = resolved
         self.normalizers = normalizers or Normalizers.identity(config.action.vision_dim, config.action.joint_dim)
-        with torch.random.fork_rng(devices=[]):
-            if seed is not None:
-                torch.manual_seed(seed)
+        if seed is None:  # draw from (and advance) the global RNG
             self._build_modules()
+        else:
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(seed)
+                self._build_modules()
         self.llm.eval()
 
     def _build_modules(self) -> None:
