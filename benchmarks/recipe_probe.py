@@ -53,7 +53,8 @@ def main() -> None:
         cfg = load_config(args.config, overrides)
         shutil.rmtree(cfg.out, ignore_errors=True)  # metrics.jsonl of this variant only
         dataset = load_dataset(str(resolve_data_root(None)), split_scheme=cfg.data.split_scheme)
-        norms = Normalizers.from_fitted(fit_normalizers(dataset, cfg.data.normalization, cfg.data.vision_scaling), cfg.data.normalization)
+        norms = Normalizers.from_fitted(fit_normalizers(dataset, cfg.data.normalization, cfg.data.vision_scaling,
+                                                          cfg.data.vision_gain), cfg.data.normalization)
         torch.manual_seed(cfg.train.seed)
         model = CrossModel(llm, tok, cfg.model, resolved, norms)
         t0 = time.time()

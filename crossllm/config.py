@@ -118,6 +118,7 @@ class DataConfig:
     split_scheme: str = "published"  # or "compositional"
     normalization: str = "train"  # statistics from "train" or "train+test" (the paper, leaks test data)
     vision_scaling: str = "minmax"  # or "standard" (z-scores; vision is an input only, never a target)
+    vision_gain: float = 1.0  # scaled vision times this (crossllm.data.normalize.with_gain)
     replace_hyphens: bool = True  # "slide-to-left" -> "slide to left" (the original did this for T5)
     max_language_tokens: int = 192  # longer inputs are truncated with a warning (chat-templated prompts are long)
     synthetic_seed: int = 0
@@ -130,6 +131,8 @@ class DataConfig:
         _check(self.max_language_tokens >= 4, "data.max_language_tokens must be >= 4")
         _check(self.vision_scaling in ("minmax", "standard"),
                f"data.vision_scaling must be 'minmax' or 'standard', got {self.vision_scaling!r}")
+        _check(isinstance(self.vision_gain, (int, float)) and self.vision_gain > 0,
+               f"data.vision_gain must be a number > 0, got {self.vision_gain!r}")
         _check(self.synthetic_seed >= 0, f"data.synthetic_seed must be >= 0, got {self.synthetic_seed}")
 
 

@@ -66,7 +66,8 @@ def build(cfg: RunConfig, dataset=None, model=None):
                 source = "synthetic"
         dataset = load_dataset(source, split_scheme=cfg.data.split_scheme, seed=cfg.data.synthetic_seed)
     if model is None:
-        norms = Normalizers.from_fitted(fit_normalizers(dataset, cfg.data.normalization, cfg.data.vision_scaling), cfg.data.normalization)
+        norms = Normalizers.from_fitted(fit_normalizers(dataset, cfg.data.normalization, cfg.data.vision_scaling,
+                                                          cfg.data.vision_gain), cfg.data.normalization)
         m = to_dict(cfg.model)
         llm, split = m.pop("llm"), m.pop("split")
         model = CrossModel.from_pretrained(llm, split=split, normalizers=norms, seed=cfg.train.seed, **m)

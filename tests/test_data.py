@@ -182,6 +182,23 @@ def test_normalizer_constant_feature_and_errors():
         fit_normalizers(make_synthetic(n_arrangements=4), source="all")
 
 
+def test_standard_scaling_and_vision_gain():
+    """z-scores are (x - mean) / std per feature; a gain multiplies them and leaves joints alone."""
+    ds = make_synthetic(n_arrangements=4)
+    vision = np.concatenate([s.vision for s in ds.train]).astype(np.float64)
+    z = (vision - vision.mean(0)) / vision.std(0)
+    plain = fit_normalizers(ds, vision_scaling="standard")
+    np.testing.assert_allclose(plain["vision"].transform(vision), z, atol=1e-6)
+    gained = fit_normalizers(ds, vision_scaling="standard", vision_gain=6.0)
+    np.testing.assert_allclose(gained["vision"].transform(vision), 6.0 * z, atol=1e-5)
+    np.testing.assert_allclose(gained["vision"].inverse(gained["vision"].transform(vision)), vision, rtol=1e-6)
+    np.testing.assert_array_equal(gained["joints"].to_dict()["min"], plain["joints"].to_dict()["min"])
+    minmax = fit_normalizers(ds, vision_gain=2.0)["vision"].transform(vision)  # [-1, 1] stretched to [-2, 2]
+    assert minmax.min() == pytest.approx(-2.0) and minmax.max() == pytest.approx(2.0)
+    with pytest.raises(ValueError, match="gain must be > 0"):
+        fit_normalizers(ds, vision_gain=0.0)
+
+
 # ------------------------------------------------------------------ validation
 
 

@@ -121,14 +121,30 @@ def standard_scaler(arrays: Iterable[np.ndarray]) -> MinMaxNormalizer:
     return MinMaxNormalizer(mean - std, mean + std)
 
 
+def with_gain(norm: MinMaxNormalizer, gain: float) -> MinMaxNormalizer:
+    """The same centre, outputs ``gain`` times larger (the range shrunk by ``gain``).
+
+    For inputs only (vision), never for tanh targets. Why it matters: the action encoder's
+    LSTM starts with input weights of about 1/sqrt(hidden), so unit-scale vision moves its
+    gates by ~0.2; the colour of the manipulated cube, a product of vision and arm position,
+    is then found late. Measured with the encoder alone (benchmarks/vision_gain.py): test
+    colour accuracy at 200 steps 48 % with gain 1, 96 % with gain 6."""
+    if gain <= 0:
+        raise ValueError(f"vision gain must be > 0, got {gain}")
+    lo, hi = norm._require()
+    centre, half = (lo + hi) / 2, (hi - lo) / 2 / gain
+    return MinMaxNormalizer(centre - half, centre + half)
+
+
 def fit_normalizers(dataset: ActionDataset, source: str = "train",
-                    vision_scaling: str = "minmax") -> dict[str, MinMaxNormalizer]:
+                    vision_scaling: str = "minmax", vision_gain: float = 1.0) -> dict[str, MinMaxNormalizer]:
     """Fit {"joints": ..., "vision": ...} normalizers on `dataset`.
 
     source="train" uses the training split only (the sound choice).
     source="train+test" reproduces the original CrossT5/PTAE code, which took
     min/max over both splits; that leaks test data into the scaling, so use it
-    only to replicate published numbers.
+    only to replicate published numbers. ``vision_gain`` multiplies the scaled vision
+    (see `with_gain`); the fitted range carries it, so checkpoints need nothing else.
     """
     if source not in NORMALIZER_SOURCES:
         raise ValueError(f"unknown normalizer source {source!r}; valid: {', '.join(NORMALIZER_SOURCES)}")
@@ -137,6 +153,6 @@ def fit_normalizers(dataset: ActionDataset, source: str = "train",
         raise ValueError(f"{dataset.name} has no samples in {source!r} to fit normalizers on")
     return {
         "joints": MinMaxNormalizer().fit(s.joints for s in samples),
-        "vision": (standard_scaler(s.vision for s in samples) if vision_scaling == "standard"
-                   else MinMaxNormalizer().fit(s.vision for s in samples)),
+        "vision": with_gain(standard_scaler(s.vision for s in samples) if vision_scaling == "standard"
+                            else MinMaxNormalizer().fit(s.vision for s in samples), vision_gain),
     }
