@@ -12,6 +12,9 @@ model:
 data:
   source: auto
   vision_scaling: standard  # z-scored vision: the cube colours live in small scene differences
+  # ... times 6: at unit scale the LSTM's gates barely see the vision, and describe learns the
+  # verb but not the colour (docs/recipe.md: describe 20 % -> 98.6 % on a 72-sample probe)
+  vision_gain: 6.0
 task:
   name: nico
   # describe is the only signal that needs the colour, so it gets most steps; translate is
