@@ -10,7 +10,7 @@ run:
     split: 15
     cmt: {null_baseline: true, residual_init: random}
     lora: {rank: 8, alpha: 16, dropout: 0.05, soft_prompts: 4}
-  data: {source: auto, vision_scaling: standard}
+  data: {source: auto, vision_scaling: standard, vision_gain: 6.0}
   task:
     name: nico
     signals: {translate: 0.05, describe: 0.6, execute: 0.15, repeat_action: 0.15, repeat_language: 0.05}

@@ -7,6 +7,8 @@ model:
   cmt: {layers: 1, heads: 4, ff: 1024, dropout: 0.25, residual_init: random}
 data:
   normalization: train+test   # as the paper did; this leaks test data into the scaling
+  vision_scaling: minmax      # the paper's [-1, 1] per feature (crossllm's default: z-scores x 6)
+  vision_gain: 1.0
   replace_hyphens: true
 task: {name: nico, preset: paper}
 train:

@@ -117,8 +117,11 @@ class DataConfig:
     source: Optional[str] = None  # directory, "synthetic", "auto" (CLANT if found, else synthetic), or None (CROSSLLM_DATA / cache)
     split_scheme: str = "published"  # or "compositional"
     normalization: str = "train"  # statistics from "train" or "train+test" (the paper, leaks test data)
-    vision_scaling: str = "minmax"  # or "standard" (z-scores; vision is an input only, never a target)
-    vision_gain: float = 1.0  # scaled vision times this (crossllm.data.normalize.with_gain)
+    # vision is an encoder/decoder input only, never a tanh target, so it need not live in
+    # [-1, 1]: z-scores times 6 let the LSTM read the cube colours in the steps CPU users have
+    # (docs/recipe.md); the paper's per-feature min/max is vision_scaling: minmax, vision_gain: 1
+    vision_scaling: str = "standard"  # or "minmax"
+    vision_gain: float = 6.0  # scaled vision times this (crossllm.data.normalize.with_gain)
     replace_hyphens: bool = True  # "slide-to-left" -> "slide to left" (the original did this for T5)
     max_language_tokens: int = 192  # longer inputs are truncated with a warning (chat-templated prompts are long)
     synthetic_seed: int = 0
