@@ -39,7 +39,7 @@ def main() -> None:
     from crossllm.evaluation.sensitivity import command_sensitivity, text_sensitivity
     from crossllm.evaluation.signals_eval import action_metrics, run_signal
     from crossllm.loading import load_llm
-    from crossllm.modeling import CrossModel
+    from crossllm.factory import build_model
     from crossllm.data import load_dataset, resolve_data_root
     from crossllm.train import Trainer
 
@@ -56,7 +56,7 @@ def main() -> None:
         norms = Normalizers.from_fitted(fit_normalizers(dataset, cfg.data.normalization, cfg.data.vision_scaling,
                                                           cfg.data.vision_gain), cfg.data.normalization)
         torch.manual_seed(cfg.train.seed)
-        model = CrossModel(llm, tok, cfg.model, resolved, norms)
+        model = build_model(cfg.model, llm, tok, resolved, norms)
         t0 = time.time()
         trainer = Trainer(cfg, dataset=dataset, model=model, progress=False)
         trainer.fit()

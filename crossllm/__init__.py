@@ -1,14 +1,26 @@
-"""crossllm: give a frozen pretrained LLM robot-action abilities through a crossmodal transformer."""
+"""crossllm: give a frozen pretrained LLM robot-action abilities through a crossmodal transformer.
+
+The names below are imported on first use (PEP 562), so that importing one submodule, e.g.
+``crossllm.modeling``, does not import the rest (the config imports every method).
+"""
+from __future__ import annotations
+
+import importlib
+
 __version__ = "0.1.0"
 
-from .action import ActionBatch, ActionDecoder, ActionEncoder
-from .adapters import ADAPTERS, SplitAdapter, adapter_for, register_adapter
-from .cmt import CrossmodalTransformer
-from .config import CMTConfig, ActionConfig, ModelConfig, RunConfig, load_config
-from .errors import CheckpointError, ConfigError, CrossLLMError, ModelLoadError
-from .modeling import CrossModel
+_EXPORTS = {
+    "CrossModel": "modeling", "CrossmodalTransformer": "cmt", "ActionEncoder": "action", "ActionDecoder": "action",
+    "ActionBatch": "action", "SplitAdapter": "adapters", "ADAPTERS": "adapters", "adapter_for": "adapters",
+    "register_adapter": "adapters", "ModelConfig": "config", "CMTConfig": "config", "ActionConfig": "config",
+    "RunConfig": "config", "load_config": "config", "register_method": "method_registry",
+    "CrossLLMError": "errors", "ConfigError": "errors", "ModelLoadError": "errors", "CheckpointError": "errors",
+}
 
-__all__ = ["CrossModel", "CrossmodalTransformer", "ActionEncoder", "ActionDecoder", "ActionBatch",
-           "SplitAdapter", "ADAPTERS", "adapter_for", "register_adapter", "ModelConfig", "CMTConfig",
-           "ActionConfig", "RunConfig", "load_config", "CrossLLMError", "ConfigError", "ModelLoadError",
-           "CheckpointError", "__version__"]
+__all__ = [*_EXPORTS, "__version__"]
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'crossllm' has no attribute {name!r}")
+    return getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)

@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 from .action import ActionBatch
-from .config import ActionConfig
+from .schema import ActionConfig
 from .data.normalize import MinMaxNormalizer
 
 

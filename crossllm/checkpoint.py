@@ -1,28 +1,36 @@
-"""Checkpoints: trainable weights in safetensors + a JSON config naming the base LLM.
+"""Checkpoint I/O, all of it: trainable weights in safetensors, a JSON config naming the base
+LLM, a method's extra files, and the trainer's optimizer / sampler / RNG state.
 
 Written to a temporary directory and renamed, with a manifest of sizes and SHA-256
-hashes, so a crash never leaves a half-written checkpoint that looks valid. Nothing is
-ever unpickled.
+hashes, so a crash never leaves a half-written checkpoint that looks valid; readers verify
+that manifest and skip damaged checkpoints. Nothing is ever unpickled (safetensors and
+JSON only). Building a model from a checkpoint is :func:`crossllm.factory.load_checkpoint`.
 """
 from __future__ import annotations
 
 import hashlib
 import json
 import os
+import random
 import shutil
 import tempfile
+import warnings
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
-from .config import ModelConfig, from_dict
+from . import __version__
 from .errors import CheckpointError
+from .schema import to_dict
 
 CONFIG_NAME = "crossllm_config.json"
 WEIGHTS_NAME = "model.safetensors"
 MANIFEST_NAME = "manifest.json"
+STATE_TENSORS = "training_state.safetensors"
 FORMAT_VERSION = 1
 
 
@@ -97,8 +105,6 @@ def verify(path: str | os.PathLike) -> None:
 def load_tensors(path: str | os.PathLike) -> dict[str, torch.Tensor]:
     """A safetensors file, or a CheckpointError (a pickle renamed to .safetensors is refused
     by the safetensors parser: nothing is ever unpickled)."""
-    from safetensors import SafetensorError
-
     try:
         return load_file(str(path))
     except (SafetensorError, OSError) as e:
@@ -108,9 +114,8 @@ def load_tensors(path: str | os.PathLike) -> dict[str, torch.Tensor]:
 
 def save_checkpoint(model, directory: str | os.PathLike, extra: dict[str, Any] | None = None,
                     extra_tensors: dict[str, torch.Tensor] | None = None) -> Path:
-    from . import __version__
-    from .config import to_dict
-
+    """``extra``: more JSON in the config (the run, the trainer's state); ``extra_tensors``: the
+    trainer's tensors (:func:`training_state`)."""
     r = model.resolved
     meta = {
         "crossllm_version": __version__, "format_version": FORMAT_VERSION,
@@ -127,10 +132,9 @@ def save_checkpoint(model, directory: str | os.PathLike, extra: dict[str, Any] |
         save_file(tensors, str(tmp / WEIGHTS_NAME), metadata={"format": "pt"})
         if extra_tensors:
             save_file({k: v.detach().cpu().contiguous() for k, v in extra_tensors.items()},
-                      str(tmp / "training_state.safetensors"))
+                      str(tmp / STATE_TENSORS))
         (tmp / CONFIG_NAME).write_text(json.dumps(meta, indent=2))
-        if hasattr(model, "save_adapter_files"):
-            model.save_adapter_files(tmp)
+        model.save_extra_files(tmp)
 
     return write_atomic_dir(Path(directory), write)
 
@@ -151,45 +155,78 @@ def read_meta(path: str | os.PathLike) -> dict[str, Any]:
     return meta
 
 
-def load_checkpoint(path: str | os.PathLike, split: int | None = None, llm: str | None = None, **overrides):
-    from .action_io import Normalizers
-    from .loading import load_llm
+def valid_checkpoints(run_dir: str | os.PathLike) -> list[Path]:
+    """``run_dir/checkpoints/step-*`` whose files match their manifest, oldest first (a damaged
+    one, e.g. cut short by a crash, is skipped with a warning)."""
+    found = []
+    for path in sorted((Path(run_dir) / "checkpoints").glob("step-*")):
+        try:
+            verify(path)
+            found.append(path)
+        except CheckpointError as e:
+            warnings.warn(f"skipping damaged checkpoint: {e}", stacklevel=2)
+    return found
 
+
+def load_trainable_state(model, path: str | os.PathLike) -> None:
+    """Verify ``path`` and load its trainable weights (and the method's extra files) into ``model``,
+    whose frozen LLM stays as it is; the weights must be exactly the model's trainable ones."""
     path = Path(path)
-    meta = read_meta(path)  # first: a newer format should say "upgrade", not "corrupted"
     verify(path)
-    model_cfg = dict(meta["model"])
-    if split is not None and split != model_cfg.get("split"):
-        raise CheckpointError(f"checkpoint {str(path)!r} was trained with split={model_cfg.get('split')}; "
-                              f"got split={split}")
-    for k, v in overrides.items():
-        model_cfg[k] = v
-    config = from_dict(ModelConfig, model_cfg)
-    base = llm or meta["base"]["name"]
-    llm_model, tok, resolved = load_llm(base, config.revision, config.dtype)
-    fp, want = llm_fingerprint(llm_model), meta["base"]["fingerprint"]
-    if fp != want:
-        raise CheckpointError(f"checkpoint {str(path)!r} was trained on base LLM {meta['base']['name']!r} "
-                              f"({want}); the given base {base!r} differs ({fp})")
-    config.llm = base
-    from .methods import method_class
-
-    cls = method_class(config.method)  # the class of the method that wrote the checkpoint
-    model = cls(llm_model, tok, config, resolved, Normalizers.from_dict(meta["normalizers"]))
-    if hasattr(model, "load_adapter_files"):
-        model.load_adapter_files(path)
+    model.load_extra_files(path)
     state = load_tensors(path / WEIGHTS_NAME)
     expected = model.trainable_state_dict()
-    missing = sorted(set(expected) - set(state))
-    unexpected = sorted(set(state) - set(expected))
-    if missing or unexpected:
+    missing, unexpected = sorted(set(expected) - set(state)), sorted(set(state) - set(expected))
+    if missing or unexpected:  # checked first: a mismatched checkpoint changes nothing
         raise CheckpointError(f"checkpoint {str(path)!r} does not match the model: missing {missing[:5]}, "
                               f"unexpected {unexpected[:5]}")
-    with torch.no_grad():
-        for k, v in model.named_parameters():
-            if k in state:
-                v.copy_(state[k])
-        for k, b in model.named_buffers():
-            if k in state:
-                b.copy_(state[k])
-    return model
+    model.load_state_dict(state, strict=False)  # not strict: the frozen LLM is not in the file
+
+
+# ----------------------------------------------------------------------------- trainer state
+
+def training_state(optimizer, sampler: torch.Generator, perm: torch.Tensor) -> tuple[dict[str, torch.Tensor], dict]:
+    """(tensors, JSON) of the optimizer, the sample order and every RNG, for :func:`save_checkpoint`."""
+    sd = optimizer.state_dict()
+    tensors = {"sampler.perm": perm, "rng.sampler": sampler.get_state(), "rng.torch": torch.get_rng_state()}
+    for pid, st in sd["state"].items():
+        for name, value in st.items():
+            tensors[f"optim.{pid}.{name}"] = value if torch.is_tensor(value) else torch.tensor(value)
+    meta = {"optimizer": {"param_groups": sd["param_groups"]}, "rng_python": _jsonable(random.getstate()),
+            "rng_numpy": _jsonable(np.random.get_state())}
+    return tensors, meta
+
+
+def restore_training_state(path: str | os.PathLike, meta: dict, optimizer, sampler: torch.Generator) -> torch.Tensor:
+    """Load what :func:`training_state` saved (``meta``: the checkpoint's ``trainer`` JSON) into the
+    optimizer, the sampler and the global RNGs; returns the sample order."""
+    tensors = load_tensors(Path(path) / STATE_TENSORS)
+    state: dict[int, dict] = {}
+    for key, value in tensors.items():
+        if key.startswith("optim."):
+            _, pid, name = key.split(".", 2)
+            state.setdefault(int(pid), {})[name] = value
+    optimizer.load_state_dict({"state": state, "param_groups": meta["optimizer"]["param_groups"]})
+    sampler.set_state(tensors["rng.sampler"])
+    torch.set_rng_state(tensors["rng.torch"])
+    random.setstate(_tuplify(meta["rng_python"]))
+    np.random.set_state(tuple(_tuplify(meta["rng_numpy"])))
+    return tensors["sampler.perm"]
+
+
+def _jsonable(obj):
+    if isinstance(obj, np.ndarray):
+        return {"__ndarray__": obj.tolist(), "dtype": str(obj.dtype)}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(x) for x in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def _tuplify(obj):
+    if isinstance(obj, dict) and "__ndarray__" in obj:
+        return np.asarray(obj["__ndarray__"], dtype=obj["dtype"])
+    if isinstance(obj, list):
+        return tuple(_tuplify(x) for x in obj)
+    return obj

@@ -124,7 +124,7 @@ def info(llm: str = typer.Argument(..., help="Base LLM or crossllm checkpoint.")
     m = CrossModel.from_pretrained(llm, split=split)
     lo, hi = m.adapter.split_range
     typer.echo(f"{m.config_model_type}: split {m.adapter.split} (valid {lo}..{hi}), hidden {m.adapter.hidden_size}, "
-               f"CMT width {m.cmt.width}")
+               f"{m.summary()}")
     for part, counts in m.parameter_report().items():
         typer.echo(f"  {part:15s} trainable {counts['trainable']:>12,}  frozen {counts['frozen']:>12,}")
 

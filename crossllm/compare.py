@@ -13,21 +13,28 @@ LoRA methods the base output is generated with the adapter disabled (peft's
 """
 from __future__ import annotations
 
+import copy
 import gc
 import json
 import platform
 import time
-from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import Any, ClassVar, Optional
 
 import torch
 import yaml
 
-from .config import METHODS as METHOD_NAMES
 from .config import RunConfig, apply_overrides, from_dict, to_dict
 from .errors import ConfigError
+from .evaluation.common import parse_split
+from .evaluation.compare_report import write_report
+from .evaluation.retention import generate_unsplit_batched, retention_metrics
+from .evaluation.robustness import load_patterns
+from .evaluation.runner import Evaluator, load_eval_dataset
+from .evaluation.signals_eval import max_new_tokens_for
+from .method_registry import METHODS, method_names
+from .train import Trainer
 
 # Keys a per-method override may not change: they define the shared budget and the data.
 BUDGET_KEYS = ("train.max_steps", "train.epochs", "train.batch_size", "train.seed", "data.", "task.",
@@ -46,17 +53,20 @@ class CompareEval:
 @dataclass
 class CompareConfig:
     run: RunConfig = field(default_factory=RunConfig)
-    methods: list[str] = field(default_factory=lambda: list(METHOD_NAMES))
+    methods: list[str] = field(default_factory=method_names)  # every registered method
     per_method: dict[str, list[str]] = field(default_factory=dict)
     eval: CompareEval = field(default_factory=CompareEval)
     out: str = "runs/compare"
+    # run.model as written: it may hold sections of several methods (cmt, lora), of which parsing
+    # run for its own model.method keeps that method's only; each method's run starts from this
+    run_model: ClassVar[dict[str, Any]] = {}
 
     def validate(self) -> "CompareConfig":
         if not self.methods or len(set(self.methods)) != len(self.methods):
             raise ConfigError(f"methods must be a non-empty list without repeats, got {self.methods}")
-        unknown = [m for m in self.methods if m not in METHOD_NAMES]
+        unknown = [m for m in self.methods if m not in METHODS]
         if unknown:
-            raise ConfigError(f"methods: unknown {unknown}; valid: {', '.join(METHOD_NAMES)}")
+            raise ConfigError(f"methods: unknown {unknown}; valid: {', '.join(method_names())}")
         extra = sorted(set(self.per_method) - set(self.methods))
         if extra:
             raise ConfigError(f"per_method names {extra}, which are not in methods {self.methods}")
@@ -73,7 +83,9 @@ class CompareConfig:
 
     def method_run(self, method: str, out: str | Path) -> RunConfig:
         """The shared run config with ``model.method`` set and this method's overrides applied."""
-        data = apply_overrides(to_dict(self.run), [*self.per_method.get(method, [])])
+        data = to_dict(self.run)
+        data["model"] = {**data["model"], **copy.deepcopy(self.run_model)}
+        data = apply_overrides(data, [*self.per_method.get(method, [])])
         data["model"]["method"], data["out"] = method, str(out)
         return from_dict(RunConfig, data).validate()
 
@@ -88,26 +100,22 @@ def load_compare_config(path: str | Path | None, overrides: list[str] | None = N
             data = yaml.safe_load(p.read_text()) or {}
         except yaml.YAMLError as e:
             raise ConfigError(f"comparison config {str(p)!r} is not valid YAML: {e}") from None
-    return from_dict(CompareConfig, apply_overrides(data, overrides or [])).validate()
+    data = apply_overrides(data, overrides or [])
+    cfg = from_dict(CompareConfig, data)
+    cfg.run_model = dict((data.get("run") or {}).get("model") or {})
+    return cfg.validate()
 
 
 # ----------------------------------------------------------------------------- running
 
 def _base_outputs(model, prompts: list[str], references: list[str], ev) -> list[str]:
     """The base LLM's own translations: adapter (if any) off, no CMT, no soft prompts."""
-    from .evaluation.retention import generate_unsplit_batched
-    from .evaluation.signals_eval import max_new_tokens_for
-
     n = max_new_tokens_for(model, references, ev.token_cap)  # as the runner sizes translate
-    off = model.adapter_disabled() if hasattr(model, "adapter_disabled") else nullcontext()
-    with off:
-        return generate_unsplit_batched(model, prompts, n, ev.batch_size, ev.progress, "base LLM")
+    return generate_unsplit_batched(model, prompts, n, ev.batch_size, ev.progress, "base LLM")
 
 
 def _evaluate(model, ev, base_cache: dict) -> dict:
     """The runner's scores, with translate retention measured against the base LLM."""
-    from .evaluation.retention import retention_metrics
-
     result = ev.evaluate(model)
     scores = result.scores
     if scores.get("translate_retention") is not None:
@@ -122,8 +130,6 @@ def _evaluate(model, ev, base_cache: dict) -> dict:
 
 
 def _train_one(cfg: CompareConfig, method: str, out: Path, dataset, progress: bool):
-    from .train import Trainer
-
     trainer = Trainer(cfg.method_run(method, out / method), dataset=dataset, progress=progress)
     result = trainer.fit()
     times = [0.0] + [h["time"] for h in result.history]
@@ -143,10 +149,6 @@ def _train_one(cfg: CompareConfig, method: str, out: Path, dataset, progress: bo
 def compare_command(config_path: str | Path | None, overrides: list[str] | None = None,
                     out: str | Path | None = None, progress: bool = True) -> Path:
     """Train and evaluate every method of the comparison config; returns the path of table.md."""
-    from .evaluation.common import parse_split
-    from .evaluation.robustness import load_patterns
-    from .evaluation.runner import Evaluator, load_eval_dataset
-
     cfg = load_compare_config(config_path, overrides)
     out = Path(out or cfg.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -177,118 +179,3 @@ def compare_command(config_path: str | Path | None, overrides: list[str] | None 
                          "and is robust to other processes sharing the machine"]}
     (out / "results.json").write_text(json.dumps(summary, indent=2))
     return write_report(summary, out)
-
-
-# ----------------------------------------------------------------------------- report
-
-def _mean(values: list[float]) -> float | None:
-    return sum(values) / len(values) if values else None
-
-
-def table_rows(summary: dict) -> list[tuple[str, dict[str, float | None], str]]:
-    """(label, {method: value}, format) rows of the per-metric table, on the table split."""
-    methods = summary["methods"]
-    split = "test" if summary["config"]["eval"]["split"] == "both" else summary["config"]["eval"]["split"]
-    rows: list[tuple[str, dict, str]] = []
-
-    def row(label: str, get, fmt: str = "{:.1f}") -> None:
-        values = {}
-        for m, r in methods.items():
-            try:
-                values[m] = get(r)
-            except (KeyError, TypeError):
-                values[m] = None
-        if any(v is not None for v in values.values()):
-            rows.append((label, values, fmt))
-
-    row("trainable parameters", lambda r: r["parameters"]["total"]["trainable"], "{:,}")
-    row("  of which LoRA", lambda r: r["parameters"]["lora"]["trainable"], "{:,}")
-    row("training s / epoch (wall time / epochs)", lambda r: r["training"]["s_per_epoch"])
-    row("training s / epoch (median step x steps per epoch)", lambda r: r["training"]["s_per_epoch_median"])
-    row("epochs trained", lambda r: r["training"]["epochs"], "{:.2f}")
-    signals = [k for k in next(iter(methods.values()))["scores"] if k not in ("translate_retention", "robustness")]
-    for sig in signals:
-        s = lambda r, sig=sig: r["scores"][sig][split]  # noqa: E731
-        row(f"{sig}: BLEU-2 (sentence mean)", lambda r: s(r)["language"]["bleu2"]["sentence_mean"]
-            if s(r)["language"]["target"] == "text" else None)
-        row(f"{sig}: sentence accuracy %", lambda r: 100 * s(r)["language"]["sentence_accuracy"]
-            if s(r)["language"]["target"] == "text" else None)
-        row(f"{sig}: empty outputs %", lambda r: 100 * s(r)["language"]["empty_share"]
-            if s(r)["language"]["target"] == "empty" else None)
-        row(f"{sig}: NRMSE %", lambda r: s(r)["action"]["nrmse"], "{:.2f}")
-        row(f"{sig}: judged successful %", lambda r: 100 * s(r)["judge"]["successful"])
-    ret = lambda r: r["scores"]["translate_retention"][split]["crossmodel_vs_unsplit"]  # noqa: E731
-    row("translate retention: BLEU-2 vs base LLM", lambda r: ret(r)["bleu2"]["sentence_mean"])
-    row("translate retention: identical to base LLM %", lambda r: 100 * ret(r)["exact_match"])
-    rob = lambda r: r["scores"]["robustness"][split]  # noqa: E731
-    row("robustness: execute NRMSE %, training phrasing", lambda r: rob(r)["baseline"]["nrmse"], "{:.2f}")
-    row("robustness: execute NRMSE %, mean of patterns",
-        lambda r: _mean([p["nrmse"] for p in rob(r)["patterns"].values()]), "{:.2f}")
-    row("robustness: judged successful %, mean of patterns",
-        lambda r: 100 * _mean([p["successful"] for p in rob(r)["patterns"].values()]))
-    return rows
-
-
-def write_report(summary: dict, out: Path) -> Path:
-    """table.md (and comparison.png) from results.json's content; returns table.md's path."""
-    methods = list(summary["methods"])
-    rows = table_rows(summary)
-    cfg, data = summary["config"], summary["data"]
-    tc = cfg["run"]["train"]
-    lines = [f"# Method comparison: {cfg['run']['model']['llm']}", "",
-             f"Data: {data['name']} ({data['train_samples']} train / {data['test_samples']} test samples), "
-             f"evaluated on `{cfg['eval']['split']}` with at most {cfg['eval']['limit']} samples per signal. "
-             f"Every method: {tc['max_steps'] or tc['epochs']} {'steps' if tc['max_steps'] else 'epochs'}, "
-             f"batch {tc['batch_size']}, seed {tc['seed']}, lr {tc['lr']}"
-             + (f"; per-method overrides: {cfg['per_method']}" if cfg["per_method"] else "") + ".", "",
-             "| metric | " + " | ".join(methods) + " |", "|---|" + "---:|" * len(methods)]
-    for label, values, fmt in rows:
-        cells = ["–" if values[m] is None else fmt.format(values[m]) for m in methods]
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    if not cfg["eval"]["robustness"]:
-        lines += ["", "Robustness not measured (eval.robustness: false)."]
-    lines += ["", *[f"- {n}" for n in summary["notes"]], "",
-              f"Total wall time {summary['wall_time_s']:.0f} s ({summary['host']['torch_threads']} torch threads, "
-              f"device {summary['host']['device']}). Raw numbers: results.json; chart: comparison.png.", ""]
-    path = out / "table.md"
-    path.write_text("\n".join(lines))
-    plot_comparison(rows, methods, out / "comparison.png")
-    return path
-
-
-def _scaled(row, factor: float):
-    label, values, fmt = row
-    return label, {m: None if v is None else v * factor for m, v in values.items()}, fmt
-
-
-def plot_comparison(rows, methods: list[str], path: Path) -> Path:
-    """Grouped bars: language scores, NRMSE, retention, cost (parameters, time)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    panels = {"language (higher is better)": [r for r in rows if ("BLEU-2" in r[0] or "accuracy" in r[0]
-                                                                   or "empty outputs" in r[0])
-                                              and "retention" not in r[0]],
-              "action NRMSE % (lower is better)": [r for r in rows if "NRMSE" in r[0]],
-              "translate retention (higher is better)": [r for r in rows if "retention" in r[0]],
-              "trainable parameters (millions)": [_scaled(r, 1e-6) for r in rows
-                                                  if r[0] in ("trainable parameters", "  of which LoRA")],
-              "training s / epoch": [r for r in rows if r[0].startswith("training s / epoch")]}
-    panels = {k: v for k, v in panels.items() if v}
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels) + 2, 4.8), squeeze=False)
-    width = 0.8 / len(methods)
-    for ax, (title, prows) in zip(axes[0], panels.items()):
-        for i, m in enumerate(methods):
-            xs = [j + (i - (len(methods) - 1) / 2) * width for j in range(len(prows))]
-            ax.bar(xs, [r[1][m] or 0.0 for r in prows], width, label=m)
-        ax.set_xticks(range(len(prows)))
-        ax.set_xticklabels([r[0].strip().replace(": ", "\n", 1).replace(" (", "\n(", 1) for r in prows],
-                           rotation=60, ha="right", fontsize=6)
-        ax.set_title(title, fontsize=9)
-    axes[0][0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path

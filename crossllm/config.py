@@ -1,14 +1,15 @@
 """Typed, nested configuration: dataclasses loaded from YAML, overridden by ``key=value``.
 
 Unknown keys and wrong types are rejected with the list of valid keys, so a typo in a
-YAML file fails at start-up instead of silently training the wrong thing.
+YAML file fails at start-up instead of silently training the wrong thing. The parser and
+the shared model sections are in :mod:`crossllm.schema`; each method's own sections are
+in its folder under :mod:`crossllm.methods` (imported here, so that ``model.method``
+finds every built-in method).
 """
 from __future__ import annotations
 
 import dataclasses
 import math
-import types
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
@@ -16,100 +17,18 @@ from typing import Any, Optional
 import yaml
 
 from .errors import ConfigError
+from .method_registry import config_class
+from .methods.cmt.config import CMTConfig
+from .methods.lora.config import LoRAConfig
+from .schema import (DEFAULT_METHOD, NICO_REST_POSE, ActionConfig, ModelConfig, check as _check,  # noqa: F401
+                     from_dict, to_dict)
 
-NICO_REST_POSE = [0.0, -20.0, 0.0, -100.0, 0.0, 0.0, 20.0, 0.0, 100.0, 0.0]
 SIGNALS = ("translate", "describe", "execute", "repeat_action", "repeat_language")
 
 
-@dataclass
-class CMTConfig:
-    """PTAE's crossmodal transformer (defaults as in PTAE/CrossT5)."""
-
-    width: Optional[int] = None  # None: the LLM's hidden size
-    layers: int = 1
-    heads: int = 4
-    ff: int = 1024
-    dropout: float = 0.25
-    residual_init: str = "zero"  # "zero": a fresh model is the unsplit LLM; "random": the paper's
-    query_norm: bool = True  # the query reads the split's states through the LLM's next-block norm
-    # write W·(x(action) − x(no action)) instead of W·x: with the at-rest input (translate's) the
-    # LLM is exactly itself, and an action-independent offset (a soft prompt) cannot be learned
-    null_baseline: bool = False
-    activation: str = "relu"  # of the two input projections: relu (PTAE) or gelu (no dead units)
-    max_positions: int = 4096
-
-    def validate(self) -> None:
-        _check(self.layers >= 1, "cmt.layers must be >= 1")
-        _check(self.heads >= 1, "cmt.heads must be >= 1")
-        _check(self.ff >= 1, "cmt.ff must be >= 1")
-        _check(0.0 <= self.dropout < 1.0, f"cmt.dropout must be in [0, 1), got {self.dropout}")
-        _check(self.max_positions >= 1, "cmt.max_positions must be >= 1")
-        _check(self.activation in ("relu", "gelu"), f"cmt.activation must be relu or gelu, got {self.activation!r}")
-        _check(self.residual_init in ("zero", "random"),
-               f"cmt.residual_init must be 'zero' or 'random', got {self.residual_init!r}")
-        if self.width is not None:
-            _check(self.width >= 1 and self.width % self.heads == 0,
-                   f"cmt.width ({self.width}) must be a positive multiple of cmt.heads ({self.heads})")
-
-
-@dataclass
-class ActionConfig:
-    """PTAE's LSTM action encoder/decoder; NICO: 30 visual + 10 joint values per step."""
-
-    vision_dim: int = 30
-    joint_dim: int = 10
-    hidden: int = 256
-    encoder_layers: int = 2
-    decoder_layers: int = 2
-    max_steps: int = 85
-    rest_pose: list[float] = field(default_factory=lambda: list(NICO_REST_POSE))
-    rest_steps: int = 50  # length of the "at rest" action input used when no action is given
-
-    def validate(self) -> None:
-        _check(self.vision_dim >= 0 and self.joint_dim >= 1, "action.vision_dim >= 0 and action.joint_dim >= 1")
-        _check(self.hidden >= 1 and self.encoder_layers >= 1 and self.decoder_layers >= 1,
-               "action.hidden, action.encoder_layers and action.decoder_layers must be >= 1")
-        _check(len(self.rest_pose) == self.joint_dim,
-               f"action.rest_pose has {len(self.rest_pose)} values, action.joint_dim is {self.joint_dim}")
-        _check(2 <= self.rest_steps <= self.max_steps, "action.rest_steps must be in [2, action.max_steps]")
-
-
-@dataclass
-class LoRAConfig:
-    rank: int = 8
-    alpha: float = 16.0
-    dropout: float = 0.05
-    target_modules: Optional[list[str]] = None  # None: the family's default
-    soft_prompts: int = 4  # early fusion: action vectors placed before the language input
-
-    def validate(self) -> None:
-        _check(self.rank >= 1 and self.alpha > 0 and 0 <= self.dropout < 1 and self.soft_prompts >= 1,
-               "lora: rank >= 1, alpha > 0, 0 <= dropout < 1, soft_prompts >= 1")
-
-
-METHODS = ("cmt", "lora-early-fusion", "cmt-lora")
-
-
-@dataclass
-class ModelConfig:
-    llm: str = "t5-small"  # hub id, local directory, .gguf file or alias
-    revision: Optional[str] = None
-    split: Optional[int] = None  # None: the family's default
-    dtype: str = "float32"  # dtype of the frozen LLM
-    method: str = "cmt"
-    cmt: CMTConfig = field(default_factory=CMTConfig)
-    action: ActionConfig = field(default_factory=ActionConfig)
-    lora: LoRAConfig = field(default_factory=LoRAConfig)
-
-    def validate(self) -> None:
-        _check(self.dtype in ("float32", "bfloat16", "float16"),
-               f"model.dtype must be float32, bfloat16 or float16, got {self.dtype!r}")
-        _check(self.method in METHODS, f"model.method must be one of {', '.join(METHODS)}, got {self.method!r}")
-        if self.split is not None:
-            _check(isinstance(self.split, int) and self.split >= 1, f"model.split must be >= 1, got {self.split}")
-        self.cmt.validate()
-        self.action.validate()
-        self.lora.validate()
+def default_model_config() -> ModelConfig:
+    """The default method's config with its defaults."""
+    return config_class(DEFAULT_METHOD)()
 
 
 @dataclass
@@ -230,7 +149,7 @@ class TrainConfig:
 
 @dataclass
 class RunConfig:
-    model: ModelConfig = field(default_factory=ModelConfig)
+    model: ModelConfig = field(default_factory=default_model_config)
     data: DataConfig = field(default_factory=DataConfig)
     task: TaskConfig = field(default_factory=TaskConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
@@ -243,75 +162,6 @@ class RunConfig:
         self.train.validate()
         return self
 
-
-def _check(ok: bool, message: str) -> None:
-    if not ok:
-        raise ConfigError(message)
-
-
-# --------------------------------------------------------------------------- parsing
-
-def from_dict(cls: type, data: dict[str, Any], where: str = "") -> Any:
-    """Build dataclass ``cls`` from a dict, rejecting unknown keys and wrong types."""
-    if not isinstance(data, dict):
-        raise ConfigError(f"{where or 'config'}: expected a mapping, got {type(data).__name__}")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(fields), key=str)  # YAML keys may be numbers: sort as text
-    if unknown:
-        raise ConfigError(f"{where or 'config'}: unknown key(s) {unknown}; valid keys: {', '.join(fields)}")
-    kwargs = {name: _coerce(hints[name], value, f"{where}.{name}".lstrip(".")) for name, value in data.items()}
-    return cls(**kwargs)
-
-
-def _coerce(tp: Any, value: Any, where: str) -> Any:
-    origin = typing.get_origin(tp)
-    args = typing.get_args(tp)
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        inner = [a for a in args if a is not type(None)]
-        return _coerce(inner[0], value, where)
-    if dataclasses.is_dataclass(tp):
-        return from_dict(tp, value, where)
-    if origin is list:
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{where}: expected a list, got {value!r}")
-        return [_coerce(args[0], v, f"{where}[{i}]") for i, v in enumerate(value)]
-    if origin is dict:
-        if not isinstance(value, dict):
-            raise ConfigError(f"{where}: expected a mapping, got {value!r}")
-        return {str(k): _coerce(args[1], v, f"{where}.{k}") for k, v in value.items()}
-    if tp is bool:
-        if isinstance(value, bool):
-            return value
-        raise ConfigError(f"{where}: expected true/false, got {value!r}")
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            if isinstance(value, float) and value.is_integer():
-                return int(value)
-            raise ConfigError(f"{where}: expected an integer, got {value!r}")
-        return value
-    if tp is float:
-        if isinstance(value, str):  # YAML 1.1 reads "1e-4" (no dot) as a string
-            try:
-                value = float(value)
-            except ValueError:
-                raise ConfigError(f"{where}: expected a number, got {value!r}") from None
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{where}: expected a number, got {value!r}")
-        if not math.isfinite(float(value)):
-            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
-        return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{where}: expected a string, got {value!r}")
-        return value
-    return value
-
-
-def to_dict(obj: Any) -> dict[str, Any]:
-    return dataclasses.asdict(obj)
 
 
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:

@@ -20,13 +20,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .action_io import Normalizers
 from .cache import LowerCache
-from .checkpoint import CONFIG_NAME, load_tensors, read_meta, save_checkpoint, verify
-from .config import RunConfig, to_dict
+from .checkpoint import (load_trainable_state, read_meta, restore_training_state, save_checkpoint, training_state,
+                         valid_checkpoints)
+from .config import RunConfig, from_dict, to_dict
+from .data import DataError, fit_normalizers, load_dataset, resolve_data_root
 from .diagnostics import ActionProbe
 from .errors import CheckpointError, ConfigError, CrossLLMError
-
-STATE_TENSORS = "training_state.safetensors"
+from .factory import build_model
+from .method_registry import METHODS
+from .tasks import TASKS
 
 
 class TrainingError(CrossLLMError, RuntimeError):
@@ -45,11 +49,6 @@ class TrainResult:
 
 def build(cfg: RunConfig, dataset=None, model=None):
     """Data set, CrossModel (with normalisers fitted on the data) and task for a run config."""
-    from .action_io import Normalizers
-    from .data import fit_normalizers, load_dataset
-    from .modeling import CrossModel
-    from .tasks import TASKS
-
     try:  # fail before loading data and model
         task_cls = TASKS.get(cfg.task.name)
     except KeyError as e:
@@ -57,8 +56,6 @@ def build(cfg: RunConfig, dataset=None, model=None):
     if dataset is None:
         source = cfg.data.source
         if source == "auto":  # CLANT where it can be found, else the synthetic set
-            from .data import DataError, resolve_data_root
-
             try:
                 source = str(resolve_data_root(None))
             except DataError:
@@ -68,9 +65,7 @@ def build(cfg: RunConfig, dataset=None, model=None):
     if model is None:
         norms = Normalizers.from_fitted(fit_normalizers(dataset, cfg.data.normalization, cfg.data.vision_scaling,
                                                           cfg.data.vision_gain), cfg.data.normalization)
-        m = to_dict(cfg.model)
-        llm, split = m.pop("llm"), m.pop("split")
-        model = CrossModel.from_pretrained(llm, split=split, normalizers=norms, seed=cfg.train.seed, **m)
+        model = build_model(dataclasses.replace(cfg.model), normalizers=norms, seed=cfg.train.seed)
     _fit_language_length(cfg, model)
     task = task_cls(cfg, dataset, model)
     return dataset, model, task
@@ -113,9 +108,9 @@ class Trainer:
 
         self.cfg = cfg
         tc = cfg.train
-        # LoRA above the split gets no gradient from signals that stop at the split (the
-        # translate h-vector loss); DDP must then be told to expect unused parameters.
-        ddp = DistributedDataParallelKwargs(find_unused_parameters=cfg.model.method != "cmt")
+        # the model is built after the accelerator (which sets the device): ask its class
+        unused = METHODS.get(cfg.model.method).model_cls.ddp_find_unused_parameters
+        ddp = DistributedDataParallelKwargs(find_unused_parameters=unused)
         self.accelerator = Accelerator(cpu=tc.device == "cpu", mixed_precision=tc.mixed_precision,
                                        kwargs_handlers=[ddp])
         torch.manual_seed(tc.seed)
@@ -212,8 +207,7 @@ class Trainer:
             sums, count = {}, 0
             for start in range(0, n, self.cfg.train.batch_size):
                 idx = list(range(start, min(n, start + self.cfg.train.batch_size)))
-                batch = self.task.batch(signal, split, idx, None, variant=0) if self.cfg.task.name == "nico" \
-                    else self.task.batch(signal, split, idx, None)
+                batch = self.task.batch(signal, split, idx, None, variant=0)
                 _, parts = self.task.loss(batch, self.cache)
                 for k, v in parts.items():
                     sums[k] = sums.get(k, 0.0) + v * len(idx)
@@ -269,12 +263,8 @@ class Trainer:
         acc.wait_for_everyone()
         path = self.checkpoint_dir(self.step)
         if acc.is_main_process:
-            tensors, opt_meta = _optimizer_tensors(self.optimizer)
-            tensors["sampler.perm"] = self.perm
-            tensors["rng.sampler"] = self.gen.get_state()
-            tensors["rng.torch"] = torch.get_rng_state()
-            state = {"step": self.step, "epoch": self.epoch, "pos": self.pos, "optimizer": opt_meta,
-                     "rng_python": _jsonable(random.getstate()), "rng_numpy": _jsonable(np.random.get_state())}
+            tensors, state = training_state(self.optimizer, self.gen, self.perm)
+            state.update(step=self.step, epoch=self.epoch, pos=self.pos)
             save_checkpoint(self.model, path, extra={"run": to_dict(self.cfg), "trainer": state},
                             extra_tensors=tensors)
             self._prune()
@@ -288,13 +278,8 @@ class Trainer:
 
     def latest_checkpoint(self) -> Path | None:
         """The newest checkpoint whose files match its manifest (a truncated one is skipped)."""
-        for path in sorted((self.out / "checkpoints").glob("step-*"), reverse=True):
-            try:
-                verify(path)
-                return path
-            except CheckpointError as e:
-                warnings.warn(f"skipping damaged checkpoint: {e}", stacklevel=2)
-        return None
+        found = valid_checkpoints(self.out)
+        return found[-1] if found else None
 
     def resume(self) -> bool:
         path = self.latest_checkpoint()
@@ -303,23 +288,15 @@ class Trainer:
                           stacklevel=2)
             return False
         meta = read_meta(path)
-        saved, now = meta.get("run", {}).get("model", {}), to_dict(self.cfg.model)
+        # parsed, so that a checkpoint written before a setting was added or retired compares equal
+        saved = to_dict(from_dict(RunConfig, meta["run"]).model) if "run" in meta else {}
+        now = to_dict(self.cfg.model)
         if differ := sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k)):
             raise CheckpointError(f"--resume: {str(path)!r} was trained with other model settings (model.{differ}); "
                                   f"resume with the same model.* config or train into a new --out")
         state = meta["trainer"]
-        weights = load_tensors(path / "model.safetensors")
-        extra = load_tensors(path / STATE_TENSORS)
-        with torch.no_grad():
-            for k, p in self.model.named_parameters():
-                if k in weights:
-                    p.copy_(weights[k])
-        _load_optimizer(self.optimizer, extra, state["optimizer"])
-        self.perm = extra["sampler.perm"]
-        self.gen.set_state(extra["rng.sampler"])
-        torch.set_rng_state(extra["rng.torch"])
-        random.setstate(_tuplify(state["rng_python"]))
-        np.random.set_state(tuple(_tuplify(state["rng_numpy"])))
+        load_trainable_state(self.model, path)
+        self.perm = restore_training_state(path, state, self.optimizer, self.gen)
         self.step, self.pos = state["step"], state["pos"]
         return True
 
@@ -380,42 +357,6 @@ def checkpoint_upper_blocks(model) -> int:
     if not wrapped:
         warnings.warn("train.gradient_checkpointing: no blocks above the split to checkpoint", stacklevel=2)
     return wrapped
-
-
-def _optimizer_tensors(opt) -> tuple[dict[str, torch.Tensor], dict]:
-    sd = opt.state_dict()
-    tensors = {}
-    for pid, st in sd["state"].items():
-        for name, value in st.items():
-            tensors[f"optim.{pid}.{name}"] = value if torch.is_tensor(value) else torch.tensor(value)
-    return tensors, {"param_groups": sd["param_groups"]}
-
-
-def _load_optimizer(opt, tensors: dict, meta: dict) -> None:
-    state: dict[int, dict] = {}
-    for key, value in tensors.items():
-        if key.startswith("optim."):
-            _, pid, name = key.split(".", 2)
-            state.setdefault(int(pid), {})[name] = value
-    opt.load_state_dict({"state": state, "param_groups": meta["param_groups"]})
-
-
-def _jsonable(obj):
-    if isinstance(obj, np.ndarray):
-        return {"__ndarray__": obj.tolist(), "dtype": str(obj.dtype)}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(x) for x in obj]
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
-
-
-def _tuplify(obj):
-    if isinstance(obj, dict) and "__ndarray__" in obj:
-        return np.asarray(obj["__ndarray__"], dtype=obj["dtype"])
-    if isinstance(obj, list):
-        return tuple(_tuplify(x) for x in obj)
-    return obj
 
 
 def _trim_metrics(path: Path, step: int) -> None:

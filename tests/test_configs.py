@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from crossllm.config import METHODS, SIGNAL_PRESETS, load_config
+from crossllm.config import SIGNAL_PRESETS, load_config
+from crossllm.method_registry import method_names
 
 CONFIGS_DIR = Path(__file__).resolve().parents[1] / "configs"
 CONFIGS = sorted(CONFIGS_DIR.rglob("*.yaml"))
@@ -75,7 +76,7 @@ def test_compare_configs_methods_and_budget(name, steps, batch, limit):
     from crossllm.compare import load_compare_config
 
     cfg = load_compare_config(CONFIGS_DIR / f"{name}.yaml")
-    assert cfg.methods == ["cmt", "lora-early-fusion", "cmt-lora"] == list(METHODS)
+    assert cfg.methods == ["cmt", "lora-early-fusion", "cmt-lora"] and sorted(cfg.methods) == sorted(method_names())
     # only the CMT's own learning-rate split differs between methods (early fusion has no W)
     assert all(o.startswith("train.lr_scale=") for v in cfg.per_method.values() for o in v)
     assert (cfg.eval.split, cfg.eval.limit, cfg.eval.robustness) == ("test", limit, True)

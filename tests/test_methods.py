@@ -8,16 +8,16 @@ import numpy as np
 import pytest
 import torch
 
-from crossllm.config import METHODS as METHOD_NAMES
 from crossllm.config import load_config
 from crossllm.errors import ConfigError
-from crossllm.methods import METHODS, CMTLoRAModel, EarlyFusionModel
+from crossllm.methods import METHODS, CMTLoRAModel, EarlyFusionModel, method_names
 from crossllm.modeling import CrossModel
 from crossllm.train import Trainer
 
 PROMPTS = ["describe: push red", "translate English to German: the robot pushes the cube now"]
 TARGETS = ["push red", "der Roboter"]
 LORA_METHODS = ["cmt-lora", "lora-early-fusion"]
+METHOD_NAMES = ["cmt", *LORA_METHODS]  # the built-ins, in the order they register
 
 
 def _base_logits(path, text, encoder_decoder: bool) -> torch.Tensor:
@@ -48,10 +48,11 @@ def _perturb(m, seed: int = 0):
 
 
 def test_registry_matches_config_and_from_pretrained_dispatches(tiny_dir):
-    assert set(METHODS.names()) == set(METHOD_NAMES)
+    assert method_names()[:3] == METHOD_NAMES
     for name in METHOD_NAMES:
         m = CrossModel.from_pretrained(str(tiny_dir("llama")), method=name)
-        assert type(m) is METHODS.get(name) and m.config.method == name
+        assert type(m) is METHODS.get(name).model_cls and m.config.method == name
+        assert type(m.config) is METHODS.get(name).config_cls
     with pytest.raises(ConfigError, match="model.method must be one of"):
         CrossModel.from_pretrained(str(tiny_dir("llama")), method="prefix-tuning")
 
@@ -210,7 +211,7 @@ def test_shipped_compare_configs_load(name):
 
     cfg = load_compare_config(Path(__file__).resolve().parents[1] / "configs" / name)
     runs = [cfg.method_run(m, "x") for m in cfg.methods]
-    assert [r.model.method for r in runs] == cfg.methods == list(METHOD_NAMES)
+    assert [r.model.method for r in runs] == cfg.methods and sorted(cfg.methods) == sorted(METHOD_NAMES)
     budget = {(r.train.max_steps, r.train.epochs, r.train.batch_size, r.train.seed, r.model.llm) for r in runs}
     assert len(budget) == 1  # equal budgets and seeds
 
@@ -288,7 +289,7 @@ def test_compare_command_table_is_recomputed_from_its_predictions(tiny_dir, tmp_
         assert len(r["scores"]["robustness"]["test"]["patterns"]) == 9
         # cost rows: what training reports and the model's own trainable parameters
         ckpt = CrossModel.from_pretrained(str(tmp_path / "cmp" / method / "final"))
-        assert type(ckpt) is METHODS.get(method)
+        assert type(ckpt) is METHODS.get(method).model_cls
         n_trainable = sum(p.numel() for p in ckpt.parameters() if p.requires_grad)
         assert r["parameters"]["total"]["trainable"] == n_trainable
         assert rows["trainable parameters"][col] == f"{n_trainable:,}"

@@ -117,9 +117,9 @@ def test_fresh_model_equals_unsplit_beam_search(smol):
 
 @pytest.mark.parametrize("split", [1, 29])
 def test_fresh_model_equals_unsplit_at_the_outer_splits(smol, split):
-    from crossllm import CrossModel
+    from crossllm.factory import build_model
 
-    m = CrossModel(smol.llm, smol.tokenizer, dataclasses.replace(smol.config, split=split), smol.resolved).eval()
+    m = build_model(dataclasses.replace(smol.config, split=split), smol.llm, smol.tokenizer, smol.resolved).eval()
     assert m.adapter.split == split
     want = _unsplit(m, PROMPTS[:3], num_beams=1, **KW)
     assert all(want) and m.generate_text(PROMPTS[:3], **KW) == want

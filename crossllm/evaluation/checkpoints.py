@@ -3,31 +3,19 @@ swapping one run's checkpoints into one loaded model (the frozen LLM is loaded o
 from __future__ import annotations
 
 import json
-import warnings
 from pathlib import Path
 
-import torch
-from safetensors.torch import load_file
-
+from crossllm.checkpoint import is_checkpoint, read_meta, valid_checkpoints
+from crossllm.config import ModelConfig, RunConfig, from_dict
 from crossllm.evaluation.common import EvaluationError
 
 
 def find_checkpoints(path: str | Path) -> tuple[list[Path], Path]:
     """(checkpoints to evaluate, oldest first; the run directory or the checkpoint's parent)."""
-    from crossllm.checkpoint import is_checkpoint, read_meta, verify
-    from crossllm.errors import CheckpointError
-
     p = Path(path)
     if is_checkpoint(p):
         return [p], p.parent.parent if p.parent.name == "checkpoints" else p.parent
-    steps = sorted((p / "checkpoints").glob("step-*")) if (p / "checkpoints").is_dir() else []
-    found = []
-    for c in steps:
-        try:
-            verify(c)
-            found.append(c)
-        except CheckpointError as e:
-            warnings.warn(f"skipping damaged checkpoint: {e}", stacklevel=2)
+    found = valid_checkpoints(p)
     final = p / "final"
     if is_checkpoint(final):
         last_step = checkpoint_step(read_meta(found[-1])) if found else None
@@ -46,8 +34,6 @@ def checkpoint_step(meta: dict) -> int | None:
 
 
 def run_config_of(meta: dict):
-    from crossllm.config import ModelConfig, RunConfig, from_dict
-
     if "run" in meta:
         return from_dict(RunConfig, meta["run"])
     return RunConfig(model=from_dict(ModelConfig, meta["model"]))
@@ -69,24 +55,9 @@ def training_wall_time(run_dir: Path, step: int | None) -> float | None:
     return round(total + segment, 3) if last >= 0 else None
 
 
-def load_weights(model, path: Path) -> None:
-    """Copy a checkpoint's trainable weights into ``model`` (same run: the frozen LLM is reused)."""
-    from crossllm.checkpoint import WEIGHTS_NAME, verify
-    from crossllm.errors import CheckpointError
-
-    verify(path)
-    state = load_file(str(path / WEIGHTS_NAME))
-    expected = model.trainable_state_dict()
-    if set(state) != set(expected):
-        raise CheckpointError(f"checkpoint {str(path)!r} does not match the model of the first checkpoint")
-    with torch.no_grad():
-        for k, t in expected.items():
-            t.copy_(state[k].to(t.device, t.dtype))
-
-
-def same_model(a: dict, b: dict, model) -> bool:
-    keys = ("model", "base", "normalizers")
-    return all(a.get(k) == b.get(k) for k in keys) and not hasattr(model, "load_adapter_files")
+def same_model(a: dict, b: dict) -> bool:
+    """Checkpoints ``a`` and ``b`` (their metadata) build the same model: one load serves both."""
+    return all(a.get(k) == b.get(k) for k in ("model", "base", "normalizers"))
 
 
 def training_info(meta: dict, run_cfg, dataset, run_dir: Path) -> dict:

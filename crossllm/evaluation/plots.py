@@ -171,3 +171,37 @@ def plot_robustness(result: dict, path: Path, title: str) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _scaled(row, factor: float):
+    label, values, fmt = row
+    return label, {m: None if v is None else v * factor for m, v in values.items()}, fmt
+
+
+def plot_comparison(rows, methods: list[str], path: Path) -> Path:
+    """``crossllm compare``'s chart, grouped bars per method: language scores, NRMSE, retention,
+    cost (parameters, time); ``rows`` as ``compare_report.table_rows`` gives them."""
+    panels = {"language (higher is better)": [r for r in rows if ("BLEU-2" in r[0] or "accuracy" in r[0]
+                                                                   or "empty outputs" in r[0])
+                                              and "retention" not in r[0]],
+              "action NRMSE % (lower is better)": [r for r in rows if "NRMSE" in r[0]],
+              "translate retention (higher is better)": [r for r in rows if "retention" in r[0]],
+              "trainable parameters (millions)": [_scaled(r, 1e-6) for r in rows
+                                                  if r[0] in ("trainable parameters", "  of which LoRA")],
+              "training s / epoch": [r for r in rows if r[0].startswith("training s / epoch")]}
+    panels = {k: v for k, v in panels.items() if v}
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels) + 2, 4.8), squeeze=False)
+    width = 0.8 / len(methods)
+    for ax, (title, prows) in zip(axes[0], panels.items()):
+        for i, m in enumerate(methods):
+            xs = [j + (i - (len(methods) - 1) / 2) * width for j in range(len(prows))]
+            ax.bar(xs, [r[1][m] or 0.0 for r in prows], width, label=m)
+        ax.set_xticks(range(len(prows)))
+        ax.set_xticklabels([r[0].strip().replace(": ", "\n", 1).replace(" (", "\n(", 1) for r in prows],
+                           rotation=60, ha="right", fontsize=6)
+        ax.set_title(title, fontsize=9)
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -12,7 +12,6 @@ import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from contextlib import nullcontext
 
 import torch
 from tqdm.auto import tqdm
@@ -26,9 +25,7 @@ from crossllm.evaluation.signals_eval import length_order, stop_kwargs
 def generate_unsplit(model, prompts: Sequence[str], max_new_tokens: int) -> list[str]:
     """The frozen LLM's greedy output for ``prompts``, tokenised exactly as ``generate_text`` does."""
     text = model.tokenize(list(prompts), left_pad=not model.is_encoder_decoder)
-    # LoRA methods: the base LLM is the one with its adapter switched off
-    off = model.adapter_disabled() if hasattr(model, "adapter_disabled") else nullcontext()
-    with off:
+    with model.adapter_disabled():  # LoRA methods: the base LLM is the one with its adapter off
         ids = model.llm.generate(input_ids=text.input_ids, attention_mask=text.attention_mask,
                                  max_new_tokens=max_new_tokens, num_beams=1, do_sample=False,
                                  pad_token_id=model.tokenizer.pad_token_id, **stop_kwargs(model))

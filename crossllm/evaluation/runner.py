@@ -14,8 +14,9 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from crossllm.evaluation.checkpoints import (find_checkpoints, load_weights, run_config_of, same_model,
-                                             training_info)
+from crossllm.checkpoint import load_trainable_state, read_meta
+from crossllm.factory import load_checkpoint
+from crossllm.evaluation.checkpoints import find_checkpoints, run_config_of, same_model, training_info
 from crossllm.evaluation.common import EvaluationError, joint_range, parse_split, select_indices
 from crossllm.evaluation.retention import generate_unsplit_batched, retention_metrics
 from crossllm.evaluation.robustness import evaluate_robustness, load_patterns
@@ -158,9 +159,7 @@ def load_eval_dataset(run_cfg, data: str | None):
 def evaluate_command(checkpoint, data=None, split="test", signals=None, robustness=False, patterns=None,
                      limit=None, batch_size=32, out=None, progress: bool = True) -> Path:
     """Evaluate a checkpoint (or each checkpoint of a training directory); returns the output directory."""
-    from crossllm.checkpoint import read_meta
     from crossllm.evaluation.outputs import write_outputs
-    from crossllm.modeling import CrossModel
 
     t0 = time.time()
     splits = parse_split(split)
@@ -173,17 +172,17 @@ def evaluate_command(checkpoint, data=None, split="test", signals=None, robustne
 
     _check_signals(signals, TASKS.get(run_cfg.task.name))  # fail before loading the LLM
     dataset = load_eval_dataset(run_cfg, data)
-    model = CrossModel.from_pretrained(str(paths[0])).eval()
+    model = load_checkpoint(paths[0]).eval()
     ev = Evaluator(model, dataset, run_cfg, splits, signals, robustness, pats, limit, batch_size, progress)
     curve, final, loaded = [], None, metas[0]
     for i, (path, meta) in enumerate(zip(paths, metas)):
         if progress and len(paths) > 1:
             tqdm.write(f"checkpoint {i + 1}/{len(paths)}: {path}")
         if i > 0:
-            if same_model(loaded, meta, model):  # same run: swap the trainable weights only
-                load_weights(model, path)
+            if same_model(loaded, meta):  # same run: swap the trainable weights only
+                load_trainable_state(model, path)
             else:
-                model = CrossModel.from_pretrained(str(path)).eval()
+                model = load_checkpoint(path).eval()
             loaded = meta
         final = ev.evaluate(model)
         info = training_info(meta, run_config_of(meta), dataset, run_dir)

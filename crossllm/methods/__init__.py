@@ -6,29 +6,14 @@
 | `cmt-lora`          | the same, plus LoRA on the LLM stack above the split     |
 | `lora-early-fusion` | action soft prompts before the input + LoRA on the whole LLM (CrossT5 Fig. 1a) |
 
-Every method is a :class:`~crossllm.modeling.CrossModel` subclass, so training, tasks,
-checkpoints and evaluation use one API.
+Each method is a folder here: its config class (a :class:`~crossllm.schema.ModelConfig`
+subclass with the sections it reads), its model (a :class:`~crossllm.modeling.CrossModel`
+subclass) and one ``register_method`` call. Importing this package registers them all.
 """
-from __future__ import annotations
+from ..method_registry import METHODS, MethodSpec, method_names, register_method
+from .cmt import CMTModel
+from .early_fusion import EarlyFusionModel
+from .lora import CMTLoRAModel
 
-from ..modeling import CrossModel
-from ..registry import Registry
-
-METHODS: Registry[type[CrossModel]] = Registry(
-    "method", "To add one, subclass CrossModel in crossllm/methods/<name>.py and register it in "
-              "crossllm/methods/__init__.py (and in crossllm.config.METHODS).")
-
-
-from .early_fusion import EarlyFusionModel  # noqa: E402
-from .lora import CMTLoRAModel  # noqa: E402
-
-METHODS.register("cmt")(CrossModel)
-METHODS.register(CMTLoRAModel.method)(CMTLoRAModel)
-METHODS.register(EarlyFusionModel.method)(EarlyFusionModel)
-
-
-def method_class(name: str) -> type[CrossModel]:
-    return METHODS.get(name)
-
-
-__all__ = ["METHODS", "method_class", "CrossModel", "CMTLoRAModel", "EarlyFusionModel"]
+__all__ = ["METHODS", "MethodSpec", "method_names", "register_method", "CMTModel", "CMTLoRAModel",
+           "EarlyFusionModel"]

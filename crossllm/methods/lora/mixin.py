@@ -1,9 +1,7 @@
-"""``cmt-lora``: the CMT plus peft LoRA on the LLM stack above the split.
-
-The LoRA machinery (:class:`LoRAMixin`) is shared with the early-fusion baseline. peft
+"""LoRA on the frozen LLM, shared by ``cmt-lora`` and ``lora-early-fusion``. peft
 injects its layers into ``self.llm`` in place, so every code path of :class:`CrossModel`
 (``upper_logits``, HF generation with the CMT hook, ``act``) runs through the adapted
-LLM unchanged. Below the split nothing is adapted, so the lower-stack cache stays valid.
+LLM unchanged. With cmt-lora nothing below the split is adapted, so the lower-stack cache stays valid.
 
 Checkpoints keep every trainable tensor (LoRA included) in ``model.safetensors``, which
 is what bit-exact reload and ``--resume`` read; the LoRA part is also written in peft's
@@ -20,8 +18,8 @@ from typing import Iterator
 
 from safetensors.torch import load_file, save_file
 
-from ..errors import CheckpointError, ConfigError
-from ..modeling import CrossModel
+from ...errors import CheckpointError, ConfigError
+from ...modeling import count_parameters
 
 LORA_DIR = "lora"
 ADAPTER_WEIGHTS = "adapter_model.safetensors"
@@ -31,14 +29,14 @@ ADAPTER_CONFIG = "adapter_config.json"
 class LoRAMixin:
     """LoRA on named modules of ``self.llm``; mixed in before :class:`CrossModel`."""
 
-    method: str
+    ddp_find_unused_parameters = True  # e.g. LoRA above the split under the translate h-vector loss
 
     def _attach_lora(self, target_modules: list[str]) -> None:
         from peft import LoraConfig, get_peft_model
         from transformers.pytorch_utils import Conv1D
 
         if not target_modules:
-            raise ConfigError(f"{self.method}: no module of {self.config_model_type} matches the LoRA targets "
+            raise ConfigError(f"{self.config.method}: no module of {self.config_model_type} matches the LoRA targets "
                               f"{self._target_names()}; set model.lora.target_modules to linear layer names")
         modules = dict(self.llm.named_modules())
         lc = self.config.lora
@@ -88,7 +86,7 @@ class LoRAMixin:
         return self
 
     # ------------------------------------------------------------------ checkpoints
-    def save_adapter_files(self, directory: Path) -> None:
+    def save_extra_files(self, directory: Path) -> None:
         """Write the LoRA part in peft's format (called by ``save_checkpoint``)."""
         from peft import get_peft_model_state_dict
 
@@ -98,14 +96,14 @@ class LoRAMixin:
         save_file(state, str(out / ADAPTER_WEIGHTS), metadata={"format": "pt"})
         self._peft.peft_config["default"].save_pretrained(str(out))
 
-    def load_adapter_files(self, directory: Path) -> None:
+    def load_extra_files(self, directory: Path) -> None:
         """Check the stored adapter matches the model built from the checkpoint config and load it
         (``model.safetensors`` then restores the same values with the rest of the weights)."""
         from peft import set_peft_model_state_dict
 
         folder = Path(directory) / LORA_DIR
         if not (folder / ADAPTER_CONFIG).is_file() or not (folder / ADAPTER_WEIGHTS).is_file():
-            raise CheckpointError(f"checkpoint {str(directory)!r} is a {self.method} checkpoint without "
+            raise CheckpointError(f"checkpoint {str(directory)!r} is a {self.config.method} checkpoint without "
                                   f"{LORA_DIR}/{ADAPTER_CONFIG} and {LORA_DIR}/{ADAPTER_WEIGHTS}")
         stored = json.loads((folder / ADAPTER_CONFIG).read_text())
         ours = self._peft.peft_config["default"]
@@ -129,18 +127,4 @@ class LoRAMixin:
         for name, child in self.named_children():
             if name != "llm":
                 groups[name] = list(child.parameters())
-        report = {name: {"trainable": sum(p.numel() for p in ps if p.requires_grad),
-                         "frozen": sum(p.numel() for p in ps if not p.requires_grad)} for name, ps in groups.items()}
-        report["total"] = {k: sum(v[k] for v in report.values()) for k in ("trainable", "frozen")}
-        return report
-
-
-class CMTLoRAModel(LoRAMixin, CrossModel):
-    """The CMT as in :class:`CrossModel`, plus LoRA on the target modules above the split."""
-
-    method = "cmt-lora"
-
-    def _build_modules(self) -> None:
-        self.config.method = self.method
-        super()._build_modules()
-        self._attach_lora(self.matching_modules(self.adapter.upper_module_prefixes()))
+        return count_parameters(groups)

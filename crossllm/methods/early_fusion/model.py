@@ -20,10 +20,10 @@ from typing import Iterator, Sequence
 import torch
 from torch import Tensor, nn
 
-from ..action import ActionBatch, ActionDecoder, ActionEncoder
-from ..modeling import CrossModel, CrossOutput
-from ..text import TextBatch
-from .lora import LoRAMixin
+from ...action import ActionBatch, ActionDecoder, ActionEncoder
+from ...modeling import CrossModel, CrossOutput
+from ...text import TextBatch
+from ..lora.mixin import LoRAMixin
 
 
 class _StopForward(Exception):
@@ -66,10 +66,7 @@ class SoftPrompts(nn.Module):
 
 
 class EarlyFusionModel(LoRAMixin, CrossModel):
-    method = "lora-early-fusion"
-
     def _build_modules(self) -> None:  # no CMT: the action enters as soft prompts
-        self.config.method = self.method
         a, h = self.config.action, self.adapter.hidden_size
         self.action_encoder = ActionEncoder(a.vision_dim + a.joint_dim, a.hidden, a.encoder_layers)
         embedding = self.llm.get_input_embeddings().weight
@@ -79,10 +76,6 @@ class EarlyFusionModel(LoRAMixin, CrossModel):
         self.pool_norm = nn.LayerNorm(h)
         self.action_decoder = ActionDecoder(h, a.vision_dim, a.joint_dim, a.hidden, a.decoder_layers)
         self._attach_lora(self.matching_modules())  # the whole LLM
-
-    @property
-    def device(self) -> torch.device:
-        return self.fusion.proj.weight.device
 
     # ------------------------------------------------------------------ pieces
     def soft_prompts(self, action: ActionBatch) -> Tensor:

@@ -1,0 +1,134 @@
+"""``cmt``: PTAE's crossmodal transformer at the split, between the frozen lower and upper
+stacks, plus the LSTM action encoder/decoder (CrossT5). The LLM itself is untouched."""
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from ...action import ActionBatch, ActionDecoder, ActionEncoder
+from ...cmt import ActionMemory, CrossmodalTransformer
+from ...modeling import CrossModel, CrossOutput
+from ...text import IGNORE, TextBatch
+
+
+class _PositionTracker:
+    """Positions of the tokens that pass the split during HF's generation loop.
+
+    HF calls the model once with the prompt, then (KV cache) with one token at a time, or
+    (no cache) with the whole sequence each time; beams expand the batch.
+    """
+
+    def __init__(self, prompt_positions: Tensor):
+        self.prompt = prompt_positions
+        self.seen = 0
+
+    def __call__(self, hidden: Tensor) -> Tensor:
+        b, n = hidden.shape[:2]
+        base = self.prompt.repeat_interleave(b // self.prompt.shape[0], dim=0)
+        start = 0 if (self.seen == 0 or n > self.seen) else self.seen
+        total = start + n
+        extra = total - base.shape[1]
+        if extra > 0:
+            steps = torch.arange(1, extra + 1, device=base.device)
+            base = torch.cat([base, base[:, -1:] + steps], dim=1)
+        self.seen = total
+        return base[:, start:total]
+
+
+class CMTModel(CrossModel):
+    def _build_modules(self) -> None:
+        a, c = self.config.action, self.config.cmt
+        self.action_encoder = ActionEncoder(a.vision_dim + a.joint_dim, a.hidden, a.encoder_layers)
+        self.cmt = CrossmodalTransformer(self.adapter.hidden_size, self.action_encoder.output_size, c.width,
+                                         c.layers, c.heads, c.ff, c.dropout, c.residual_init,
+                                         self.adapter.query_norm if c.query_norm else None, c.activation)
+        self.action_decoder = ActionDecoder(self.cmt.width, a.vision_dim, a.joint_dim, a.hidden, a.decoder_layers)
+
+    def summary(self) -> str:
+        return f"{super().summary()}, CMT width {self.cmt.width}"
+
+    # ------------------------------------------------------------------ pieces
+    @torch.no_grad()
+    def _lower_by_length(self, input_ids: Tensor, attention_mask: Tensor, chunk: int = 16) -> Tensor:
+        """``lower`` of a right-padded batch, run on length-sorted chunks of ``chunk`` rows,
+        each cut to its own longest row: a batch of test sentences padded to its longest
+        is about half padding, which the frozen stack would otherwise run on."""
+        lengths = attention_mask.sum(1)
+        out = None
+        for rows in lengths.argsort(descending=True).split(chunk):
+            n = int(lengths[rows].max())
+            h = self.lower(input_ids[rows, :n], attention_mask[rows, :n])
+            if out is None:
+                out = h.new_zeros(*input_ids.shape, h.shape[-1])
+            out[rows, :n] = h
+        return out
+
+    def positions(self, attention_mask: Tensor) -> Tensor:
+        if self.is_encoder_decoder:
+            return torch.arange(attention_mask.shape[1], device=attention_mask.device).expand_as(attention_mask)
+        return self.adapter.positions(attention_mask)
+
+    def action_memory(self, action: ActionBatch) -> ActionMemory:
+        enc = self.action_encoder(action.features, action.lengths)
+        memory = self.cmt.memory(enc, action.mask)
+        if self.config.cmt.null_baseline:
+            lengths, row = torch.unique(action.lengths, return_inverse=True)  # one row per length
+            rest = self.rest_action(len(lengths), steps=int(action.features.shape[1]), lengths=lengths)
+            null = self.cmt.memory(self.action_encoder(rest.features, rest.lengths), rest.mask)
+            memory.baseline = null.select(row)
+        return memory
+
+    def forward(self, text: TextBatch, action: ActionBatch, lower: Tensor | None = None,
+                logits: bool | str = True, joints: bool = True) -> CrossOutput:
+        """``logits``: True for all positions, False for none, ``"labelled"`` for the rows that
+        predict a label only (decoder-only models; training's cross-entropy needs no more)."""
+        low = self.lower(text.input_ids, text.attention_mask) if lower is None else lower
+        memory = self.action_memory(action)
+        hidden, h = self.cmt(low, self.positions(text.attention_mask), memory, text.attention_mask)
+        w = text.prompt_mask.unsqueeze(-1).to(h.dtype)
+        pooled = (h * w).sum(1) / w.sum(1).clamp(min=1.0)
+        traj = None
+        if joints:
+            steps = int(action.features.shape[1]) - 1
+            traj = self.action_decoder(pooled, action.first_joints, action.decoder_vision, steps)
+        out_logits = None
+        if logits and self.is_encoder_decoder and text.labels is not None:
+            # the decoder inputs HF would derive from the labels, without the loss HF would
+            # then compute too (a log-softmax over the vocabulary that nothing reads)
+            dec_ids = self.llm.prepare_decoder_input_ids_from_labels(labels=text.labels)
+            out_logits = self.adapter.upper_logits(hidden, text.attention_mask, decoder_input_ids=dec_ids)
+        elif logits == "labelled" and text.labels is not None:  # position t predicts token t+1
+            rows = F.pad(text.labels[:, 1:] != IGNORE, (0, 1), value=False)
+            out_logits = self.adapter.upper_logits(hidden, text.attention_mask, rows=rows)
+            return CrossOutput(low, hidden, pooled, traj, out_logits, text.labels[:, 1:][rows[:, :-1]])
+        elif logits and not self.is_encoder_decoder:
+            out_logits = self.adapter.upper_logits(hidden, text.attention_mask)
+        return CrossOutput(low, hidden, pooled, traj, out_logits)
+
+    # ------------------------------------------------------------------ inference
+    @torch.no_grad()
+    def generate_text(self, prompts: Sequence[str], actions=None, max_new_tokens: int = 32,
+                      num_beams: int = 1, **gen_kwargs) -> list[str]:
+        """Batched, KV-cached generation. The action encoding and the CMT's keys/values are
+        computed once per call; with ``actions=None`` the "at rest" input is used."""
+        was_training = self.training
+        self.eval()
+        prompts = list(prompts)
+        action = self.rest_action(len(prompts)) if actions is None else self.action_batch(actions)
+        memory = self.action_memory(action)
+        text = self.tokenize(prompts, left_pad=not self.is_encoder_decoder)
+        kw = dict(max_new_tokens=max_new_tokens, num_beams=num_beams, do_sample=False,
+                  pad_token_id=self.tokenizer.pad_token_id, **gen_kwargs)
+        if self.is_encoder_decoder:
+            low = self._lower_by_length(text.input_ids, text.attention_mask)
+            hidden, _ = self.cmt(low, self.positions(text.attention_mask), memory, text.attention_mask)
+            ids = self.adapter.generate(hidden, text.attention_mask, **kw)
+        else:
+            tracker = _PositionTracker(self.positions(text.attention_mask))
+            with self.adapter.inject(lambda hs: self.cmt(hs, tracker(hs), memory)[0]):
+                ids = self.adapter.generate(text.input_ids, text.attention_mask, **kw)
+        self.train(was_training)
+        return [s.strip() for s in self.tokenizer.batch_decode(ids, skip_special_tokens=True)]

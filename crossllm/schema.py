@@ -1,0 +1,194 @@
+"""Typed config parsing, and the config sections every method shares.
+
+``from_dict`` builds a dataclass from a mapping, rejecting unknown keys and wrong types.
+:class:`ModelConfig` is the base of each method's config class (``crossllm/methods/<name>/
+config.py``); which one a mapping becomes is decided by its ``method`` key, read from the
+method registry. This module imports no method, so the model base class can use it.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from .errors import ConfigError
+from .method_registry import METHODS, method_names, specs
+
+NICO_REST_POSE = [0.0, -20.0, 0.0, -100.0, 0.0, 0.0, 20.0, 0.0, 100.0, 0.0]
+DEFAULT_METHOD = "cmt"
+
+
+def check(ok: bool, message: str) -> None:
+    if not ok:
+        raise ConfigError(message)
+
+
+@dataclass
+class ActionConfig:
+    """PTAE's LSTM action encoder/decoder; NICO: 30 visual + 10 joint values per step."""
+
+    vision_dim: int = 30
+    joint_dim: int = 10
+    hidden: int = 256
+    encoder_layers: int = 2
+    decoder_layers: int = 2
+    max_steps: int = 85
+    rest_pose: list[float] = field(default_factory=lambda: list(NICO_REST_POSE))
+    rest_steps: int = 50  # length of the "at rest" action input used when no action is given
+
+    def validate(self) -> None:
+        check(self.vision_dim >= 0 and self.joint_dim >= 1, "action.vision_dim >= 0 and action.joint_dim >= 1")
+        check(self.hidden >= 1 and self.encoder_layers >= 1 and self.decoder_layers >= 1,
+               "action.hidden, action.encoder_layers and action.decoder_layers must be >= 1")
+        check(len(self.rest_pose) == self.joint_dim,
+               f"action.rest_pose has {len(self.rest_pose)} values, action.joint_dim is {self.joint_dim}")
+        check(2 <= self.rest_steps <= self.max_steps, "action.rest_steps must be in [2, action.max_steps]")
+
+
+@dataclass
+class ModelConfig:
+    """What every method reads; a method's config class adds its own sections (``cmt``, ``lora``)."""
+
+    llm: str = "t5-small"  # hub id, local directory, .gguf file or alias
+    revision: Optional[str] = None
+    split: Optional[int] = None  # None: the family's default
+    dtype: str = "float32"  # dtype of the frozen LLM
+    method: str = DEFAULT_METHOD
+    action: ActionConfig = field(default_factory=ActionConfig)
+
+    def validate(self) -> None:
+        check(self.dtype in ("float32", "bfloat16", "float16"),
+              f"model.dtype must be float32, bfloat16 or float16, got {self.dtype!r}")
+        check(self.method in METHODS and isinstance(self, METHODS.get(self.method).config_cls),
+              f"model.method={self.method!r} does not match the config class {type(self).__name__}; "
+              f"build the config from a mapping (from_dict) so that model.method picks it")
+        if self.split is not None:
+            check(isinstance(self.split, int) and self.split >= 1, f"model.split must be >= 1, got {self.split}")
+        self.action.validate()
+
+    @classmethod
+    def resolve(cls, data: dict[str, Any], where: str) -> tuple[type, dict[str, Any]]:
+        """The config class ``data["method"]`` names, and ``data`` without what belongs to other
+        methods only: a comparison's shared run config, and checkpoints written before each method
+        had its own config, carry every method's sections (checked against their owner, then dropped)."""
+        where = where or "model"
+        name = data.get("method", cls.__dataclass_fields__["method"].default)
+        if name not in METHODS:
+            raise ConfigError(f"{where}.method must be one of {', '.join(method_names())}, got {name!r}")
+        target = METHODS.get(name).config_cls
+        return target, _without_foreign(target, data, where)
+
+
+def _without_foreign(target: type, data: dict[str, Any], where: str) -> dict[str, Any]:
+    """Drop the keys (and section keys) of ``data`` that only other methods' configs have."""
+    own = typing.get_type_hints(target)
+    others = [typing.get_type_hints(s.config_cls) for s in specs() if s.config_cls is not target]
+    kept = {}
+    for key, value in data.items():
+        sections = [h[key] for h in [own, *others] if key in h]
+        union = _section_fields(sections) if isinstance(value, dict) else None
+        if union is not None:
+            retired = {k for t in sections for k in getattr(t, "RETIRED_KEYS", ())}
+            value = {k: v for k, v in value.items() if k not in retired}
+        if key not in own and sections:  # another method's: checked (a typo still fails), then dropped
+            if union is None:
+                _coerce(sections[0], value, f"{where}.{key}")
+                continue
+            unknown = sorted(set(value) - set(union), key=str)
+            if unknown:
+                raise ConfigError(f"{where}.{key}: unknown key(s) {unknown}; valid keys: {', '.join(union)}")
+            for sub, v in value.items():
+                _coerce(union[sub], v, f"{where}.{key}.{sub}")
+            continue
+        if union is not None and dataclasses.is_dataclass(own.get(key)):
+            mine = {f.name for f in dataclasses.fields(own[key])}
+            for sub in [k for k in value if k not in mine and k in union]:
+                _coerce(union[sub], value[sub], f"{where}.{key}.{sub}")
+            value = {k: v for k, v in value.items() if k in mine or k not in union}
+        if key in own:
+            kept[key] = value
+    return kept
+
+
+def _section_fields(sections: list) -> dict[str, Any] | None:
+    """``{key: type}`` over the same-named sections of several methods (None: not sections)."""
+    if not sections or not all(dataclasses.is_dataclass(t) for t in sections):
+        return None
+    union: dict[str, Any] = {}
+    for t in sections:
+        hints = typing.get_type_hints(t)
+        union.update((f.name, hints[f.name]) for f in dataclasses.fields(t) if f.name not in union)
+    return union
+
+
+# --------------------------------------------------------------------------- parsing
+
+def from_dict(cls: type, data: dict[str, Any], where: str = "") -> Any:
+    """Build dataclass ``cls`` from a dict, rejecting unknown keys and wrong types."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where or 'config'}: expected a mapping, got {type(data).__name__}")
+    if hasattr(cls, "resolve"):  # a config whose class depends on the data (ModelConfig: model.method)
+        cls, data = cls.resolve(data, where)
+    # keys that older versions wrote and that no longer do anything (still in old checkpoints)
+    data = {k: v for k, v in data.items() if k not in getattr(cls, "RETIRED_KEYS", ())}
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields), key=str)  # YAML keys may be numbers: sort as text
+    if unknown:
+        raise ConfigError(f"{where or 'config'}: unknown key(s) {unknown}; valid keys: {', '.join(fields)}")
+    kwargs = {name: _coerce(hints[name], value, f"{where}.{name}".lstrip(".")) for name, value in data.items()}
+    return cls(**kwargs)
+
+
+def _coerce(tp: Any, value: Any, where: str) -> Any:
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _coerce(inner[0], value, where)
+    if dataclasses.is_dataclass(tp):
+        return from_dict(tp, value, where)
+    if origin is list:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: expected a list, got {value!r}")
+        return [_coerce(args[0], v, f"{where}[{i}]") for i, v in enumerate(value)]
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a mapping, got {value!r}")
+        return {str(k): _coerce(args[1], v, f"{where}.{k}") for k, v in value.items()}
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(f"{where}: expected true/false, got {value!r}")
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, str):  # YAML 1.1 reads "1e-4" (no dot) as a string
+            try:
+                value = float(value)
+            except ValueError:
+                raise ConfigError(f"{where}: expected a number, got {value!r}") from None
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: expected a number, got {value!r}")
+        if not math.isfinite(float(value)):
+            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {value!r}")
+        return value
+    return value
+
+
+def to_dict(obj: Any) -> dict[str, Any]:
+    return dataclasses.asdict(obj)
+
