@@ -16,6 +16,7 @@ EXPECTED = {
     "smollm2_offline.py": ["step     2:", "step     4:", "curves.png"],
     "custom_task.py": ["baseline 'pull red'", "Would you please pull the red cube"],
     "custom_family.py": ["max |logit difference| 0.00e+00", "report.md"],
+    "custom_method.py": ["trained 2 steps of cmt-gain: action gain", "report.md"],
 }
 
 

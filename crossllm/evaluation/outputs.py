@@ -7,7 +7,7 @@ from pathlib import Path
 
 from crossllm.evaluation.plots import plot_curves, plot_progress, plot_robustness, plot_trajectories
 from crossllm.evaluation.report import render_report
-from crossllm.evaluation.signals_eval import JUDGED_SIGNALS, SignalRun
+from crossllm.evaluation.signals_eval import SignalRun
 
 TRAJECTORY_SAMPLES = 3  # samples per trajectory plot
 REPORT_EXAMPLES = 3  # generated strings per signal and split shown in report.md
@@ -26,7 +26,7 @@ def write_predictions(path: Path, runs: dict[tuple[str, str], SignalRun], datase
 
 
 def write_outputs(out: Path, metrics: dict, runs: dict[tuple[str, str], SignalRun], t0: float,
-                  dataset=None) -> list[str]:
+                  dataset=None, judged_signals: tuple[str, ...] = ()) -> list[str]:
     """Everything ``crossllm eval`` writes into ``out``; returns the file names (also in metrics.json)."""
     out.mkdir(parents=True, exist_ok=True)
     ev = metrics["evaluation"]
@@ -36,7 +36,7 @@ def write_outputs(out: Path, metrics: dict, runs: dict[tuple[str, str], SignalRu
         plot_progress(metrics["checkpoints"], ev["splits"], out / "progress.png")
         files.append("progress.png")
     for (signal, split), run in runs.items():
-        if signal in JUDGED_SIGNALS:
+        if signal in judged_signals:  # a whole demonstration: worth a trajectory plot
             files.append(plot_trajectories(run, out / f"trajectories_{signal}_{split}.png", TRAJECTORY_SAMPLES).name)
     for split, result in (metrics.get("robustness") or {}).items():
         files.append(plot_robustness(result, out / f"robustness_{split}.png",

@@ -198,5 +198,5 @@ def evaluate_command(checkpoint, data=None, split="test", signals=None, robustne
                               "description_variant": 0, "robustness_patterns": pats if robustness else None,
                               "checkpoints_evaluated": len(paths), "wall_time_s": None},
                "checkpoints": curve}
-    write_outputs(out_dir, metrics, final.runs, t0, dataset)
+    write_outputs(out_dir, metrics, final.runs, t0, dataset, ev.task.judged_signals)
     return out_dir

@@ -10,7 +10,7 @@ import numpy as np
 from crossllm.evaluation.common import joint_range, select_indices
 from crossllm.evaluation.metrics import normalize_text
 from crossllm.evaluation.retention import generate_unsplit
-from crossllm.evaluation.signals_eval import EMPTY_TARGET_SIGNALS, run_signal
+from crossllm.evaluation.signals_eval import run_signal
 
 
 def _short(text: str, width: int = 48) -> str:
@@ -32,7 +32,7 @@ def showcase(model, task, per_signal: int = 2, split: str = "test", checkpoint: 
     rows = ["| signal | prompt | output | target | NRMSE % |", "|---|---|---|---|---:|"]
     retention = None
     for signal in task.signals:
-        language = signal not in EMPTY_TARGET_SIGNALS
+        language = signal not in task.empty_target_signals
         run = run_signal(model, task, signal, split, idx, per_signal, language=language,
                          max_new_tokens=48 if signal == "translate" else 12, progress=False)
         outputs = run.outputs if run.outputs is not None else ["(trajectory only)"] * len(idx)

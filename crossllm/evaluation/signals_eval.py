@@ -5,7 +5,6 @@ description), so evaluation sees exactly what training built for that signal.
 """
 from __future__ import annotations
 
-import inspect
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -19,10 +18,6 @@ from crossllm.evaluation.judge import ACTION_CODES, KinematicJudge, SampleContex
 from crossllm.evaluation.metrics import (bleu2, empty_share, exact_match, normalize_text, nrmse,
                                          nrmse_padded_variant)
 
-# Signals whose language target is empty (EOS only): we report how often the output is empty.
-EMPTY_TARGET_SIGNALS = ("execute", "repeat_action")
-# Signals whose action target is the whole demonstrated trajectory: these are judged.
-JUDGED_SIGNALS = ("execute", "repeat_action")
 # Extra tokens allowed beyond the longest reference: room to see a model that does not stop.
 GENERATION_MARGIN = 8
 # Tokens generated where the target is empty: enough to tell an empty output from a non-empty
@@ -47,10 +42,8 @@ class SignalRun:
 
 
 def task_batch(task, signal: str, split: str, indices: list[int]):
-    """``task.batch`` with the canonical description (variant 0) where the task has variants."""
-    if "variant" in inspect.signature(task.batch).parameters:
-        return task.batch(signal, split, indices, None, variant=0)
-    return task.batch(signal, split, indices, None)
+    """``task.batch`` with the canonical description (variant 0)."""
+    return task.batch(signal, split, indices, None, variant=0)
 
 
 def max_new_tokens_for(model, references: Sequence[str], cap: int) -> int:
@@ -60,9 +53,9 @@ def max_new_tokens_for(model, references: Sequence[str], cap: int) -> int:
     return max(GENERATION_MARGIN, min(cap, longest + GENERATION_MARGIN))
 
 
-def has_empty_target(signal: str, references: Sequence[str]) -> bool:
+def has_empty_target(task, signal: str, references: Sequence[str]) -> bool:
     """The language target is EOS only (execute, repeat action): only emptiness is scored."""
-    return signal in EMPTY_TARGET_SIGNALS or all(normalize_text(r) == "" for r in references)
+    return signal in task.empty_target_signals or all(normalize_text(r) == "" for r in references)
 
 
 def stop_kwargs(model) -> dict:
@@ -123,7 +116,7 @@ def run_signal(model, task, signal: str, split: str, indices: list[int], batch_s
     run.prompts = prompts
     run.references = list(full.references if full.references is not None else [""] * n)
     if language and max_new_tokens is None:
-        max_new_tokens = (EMPTY_TARGET_TOKENS if has_empty_target(signal, run.references)
+        max_new_tokens = (EMPTY_TARGET_TOKENS if has_empty_target(task, signal, run.references)
                           else max_new_tokens_for(model, run.references, token_cap))
     run.max_new_tokens = max_new_tokens if language else None
     outputs: list[str | None] = [None] * n
@@ -148,11 +141,11 @@ def run_signal(model, task, signal: str, split: str, indices: list[int], batch_s
 
 # --------------------------------------------------------------------------- scoring
 
-def language_metrics(signal: str, outputs: list[str], references: list[str],
+def language_metrics(empty_target: bool, outputs: list[str], references: list[str],
                      variants: list[list[str]] | None = None) -> dict:
-    """Empty share for empty-target signals; otherwise accuracy and BLEU-2 against the target."""
+    """Empty share where the target is empty; otherwise accuracy and BLEU-2 against the target."""
     result = {"empty_share": empty_share(outputs)}
-    if has_empty_target(signal, references):
+    if empty_target:
         return {"target": "empty", **result}
     result = {"target": "text", "sentence_accuracy": exact_match(outputs, references),
               "bleu2": bleu2(outputs, references), **result}
@@ -209,8 +202,9 @@ def score_signal(run: SignalRun, task, value_range: tuple[float, float],
         variants = None
         if run.signal == "describe" and hasattr(task, "description"):
             variants = [[task.description(s, None, v) for v in range(len(s.descriptions))] for s in samples]
-        metrics["language"] = language_metrics(run.signal, run.outputs, run.references, variants)
+        empty = has_empty_target(task, run.signal, run.references)
+        metrics["language"] = language_metrics(empty, run.outputs, run.references, variants)
     metrics["action"] = action_metrics(run.predicted, run.target, value_range)
-    if judge is not None and run.signal in JUDGED_SIGNALS:
+    if judge is not None and run.signal in task.judged_signals:
         metrics["judge"] = judge_metrics(judge, run.predicted, samples)
     return metrics

@@ -54,6 +54,9 @@ class SignalBatch:
 class Task(ABC):
     name: ClassVar[str]
     signals: ClassVar[tuple[str, ...]]
+    # What evaluation needs to know of a signal, so it never tests a task by name:
+    empty_target_signals: ClassVar[tuple[str, ...]] = ()  # language target is EOS only: emptiness is scored
+    judged_signals: ClassVar[tuple[str, ...]] = ()  # action target is a whole demonstration: judged
 
     def __init__(self, run_config, dataset, model):
         self.cfg = run_config
@@ -64,7 +67,11 @@ class Task(ABC):
         return self.dataset.split(split)
 
     @abstractmethod
-    def batch(self, signal: str, split: str, indices: list[int], rng: torch.Generator) -> SignalBatch: ...
+    def batch(self, signal: str, split: str, indices: list[int], rng: torch.Generator | None,
+              variant: int | None = None) -> SignalBatch:
+        """The batch of ``signal`` for ``indices`` of ``split``. ``variant``: which of a sample's
+        descriptions to use (0: the canonical one, as evaluation asks; None: drawn with ``rng``);
+        a task whose samples have one description ignores it."""
 
     def loss(self, batch: SignalBatch, lower_fn=None, forward=None) -> tuple[Tensor, dict[str, float]]:
         """``alpha·L_lang + beta·L_act``; ``lower_fn(text)`` supplies (cached) lower states and

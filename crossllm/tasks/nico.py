@@ -24,6 +24,8 @@ ECHO_PROMPTS = {"t5": "translate English to English: {text}", "mt5": "translate 
 @register_task("nico")
 class NicoTask(Task):
     signals = ("translate", "describe", "execute", "repeat_action", "repeat_language")
+    empty_target_signals = ("execute", "repeat_action")
+    judged_signals = ("execute", "repeat_action")
 
     def description(self, sample, rng: torch.Generator | None, variant: int | None = None) -> str:
         if variant is None:

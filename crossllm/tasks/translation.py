@@ -12,7 +12,8 @@ from .signals import rest_action_for, translate_prompt
 class TranslationTask(Task):
     signals = ("translate",)
 
-    def batch(self, signal: str, split: str, indices: list[int], rng: torch.Generator) -> SignalBatch:
+    def batch(self, signal: str, split: str, indices: list[int], rng: torch.Generator | None,
+              variant: int | None = None) -> SignalBatch:
         if signal != "translate":
             raise ValueError(f"task 'translation' has only the signal 'translate', got {signal!r}")
         samples = [self.samples(split)[i] for i in indices]
