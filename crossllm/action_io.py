@@ -6,6 +6,7 @@ from typing import Sequence
 
 import numpy as np
 import torch
+from torch.nn.utils.rnn import pad_sequence
 
 from .action import ActionBatch
 from .schema import ActionConfig
@@ -38,14 +39,10 @@ class Normalizers:
                    data.get("source", "unknown"))
 
 
-def pad_sequences(rows: Sequence[np.ndarray], width: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+def pad_sequences(rows: Sequence[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
     """Stack (T_i, F) arrays into a zero-padded (B, T, F) float tensor plus lengths."""
-    lengths = torch.tensor([len(r) for r in rows], dtype=torch.long)
-    width = width or int(lengths.max())
-    out = torch.zeros(len(rows), width, rows[0].shape[-1])
-    for i, r in enumerate(rows):
-        out[i, : len(r)] = torch.as_tensor(np.asarray(r, dtype=np.float32))
-    return out, lengths
+    tensors = [torch.as_tensor(np.asarray(r, dtype=np.float32)) for r in rows]
+    return pad_sequence(tensors, batch_first=True), torch.tensor([len(t) for t in tensors], dtype=torch.long)
 
 
 def make_action_batch(actions: Sequence[tuple[np.ndarray, np.ndarray]], normalizers: Normalizers,
