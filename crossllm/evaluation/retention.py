@@ -16,6 +16,8 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
+from crossllm.checkpoint import llm_fingerprint
+from crossllm.data.fetch import default_cache_dir
 from crossllm.evaluation.common import chunks
 from crossllm.evaluation.metrics import bleu2, exact_match
 from crossllm.evaluation.signals_eval import length_order, stop_kwargs
@@ -38,9 +40,6 @@ def _cache_file(model, prompts: list[str], max_new_tokens: int) -> Path | None:
     """Where the frozen LLM's own outputs for these prompts are kept: they depend on the base
     LLM, its dtype and the prompts only, so every checkpoint and seed of a study shares them
     (the full CLANT test split takes minutes per evaluation on a CPU)."""
-    from crossllm.checkpoint import llm_fingerprint
-    from crossllm.data.fetch import default_cache_dir
-
     resolved = getattr(model, "resolved", None)
     if resolved is None:
         return None

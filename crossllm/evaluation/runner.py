@@ -15,6 +15,8 @@ from pathlib import Path
 from tqdm.auto import tqdm
 
 from crossllm.checkpoint import load_trainable_state, read_meta
+from crossllm.config import RunConfig
+from crossllm.data import DataError, load_dataset, resolve_data_root
 from crossllm.factory import load_checkpoint
 from crossllm.evaluation.checkpoints import find_checkpoints, run_config_of, same_model, training_info
 from crossllm.evaluation.common import EvaluationError, joint_range, parse_split, select_indices
@@ -22,6 +24,7 @@ from crossllm.evaluation.retention import generate_unsplit_batched, retention_me
 from crossllm.evaluation.robustness import evaluate_robustness, load_patterns
 from crossllm.evaluation.sensitivity import COMMAND_SIGNALS, TEXT_SIGNALS, command_sensitivity, text_sensitivity
 from crossllm.evaluation.signals_eval import SignalRun, make_judge, max_new_tokens_for, run_signal, score_signal
+from crossllm.tasks import TASKS  # registers the built-in tasks
 
 SCHEMA_VERSION = 2
 
@@ -41,9 +44,6 @@ class Evaluator:
     def __init__(self, model, dataset, run_cfg, splits: list[str], signals: list[str] | None = None,
                  robustness: bool = False, patterns: list[str] | None = None, limit: int | None = None,
                  batch_size: int = 32, progress: bool = True):
-        import crossllm.tasks  # noqa: F401  (registers the built-in tasks)
-        from crossllm.tasks import TASKS
-
         self.dataset, self.cfg = dataset, run_cfg
         self.task = TASKS.get(run_cfg.task.name)(run_cfg, dataset, model)
         self.signals = _check_signals(signals, self.task)
@@ -132,8 +132,6 @@ def evaluate(model, dataset, run_cfg=None, split: str = "test", signals: list[st
              batch_size: int = 32, progress: bool = True) -> dict:
     """Score an in-memory CrossModel: ``{signal: {split: metrics}, "translate_retention": ...,
     "robustness": ...}`` (the per-checkpoint part of metrics.json)."""
-    from crossllm.config import RunConfig
-
     run_cfg = run_cfg or RunConfig(model=model.config)
     pats = patterns if isinstance(patterns, list) else load_patterns(patterns)
     ev = Evaluator(model, dataset, run_cfg, parse_split(split), signals, robustness, pats, limit, batch_size, progress)
@@ -144,8 +142,6 @@ def evaluate(model, dataset, run_cfg=None, split: str = "test", signals: list[st
 
 def load_eval_dataset(run_cfg, data: str | None):
     """--data, else the training run's data source (with its split scheme and seed)."""
-    from crossllm.data import DataError, load_dataset, resolve_data_root
-
     source = data if data is not None else run_cfg.data.source
     if source == "auto":  # as in training: CLANT where it can be found, else the synthetic set
         try:
@@ -167,9 +163,6 @@ def evaluate_command(checkpoint, data=None, split="test", signals=None, robustne
     paths, run_dir = find_checkpoints(checkpoint)
     metas = [read_meta(p) for p in paths]
     run_cfg = run_config_of(metas[-1])
-    import crossllm.tasks  # noqa: F401  (registers the built-in tasks)
-    from crossllm.tasks import TASKS
-
     _check_signals(signals, TASKS.get(run_cfg.task.name))  # fail before loading the LLM
     dataset = load_eval_dataset(run_cfg, data)
     model = load_checkpoint(paths[0]).eval()
