@@ -76,7 +76,7 @@ class ModelConfig:
         had its own config, carry every method's sections (checked against their owner, then dropped)."""
         where = where or "model"
         name = data.get("method", cls.__dataclass_fields__["method"].default)
-        if name not in METHODS:
+        if not isinstance(name, str) or name not in METHODS:
             raise ConfigError(f"{where}.method must be one of {', '.join(method_names())}, got {name!r}")
         target = METHODS.get(name).config_cls
         return target, _without_foreign(target, data, where)
