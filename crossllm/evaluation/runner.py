@@ -14,13 +14,17 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from crossllm.evaluation.checkpoints import (find_checkpoints, load_weights, run_config_of, same_model,
-                                             training_info)
+from crossllm.checkpoint import load_trainable_state, read_meta
+from crossllm.config import RunConfig
+from crossllm.data import DataError, load_dataset, resolve_data_root
+from crossllm.factory import load_checkpoint
+from crossllm.evaluation.checkpoints import find_checkpoints, run_config_of, same_model, training_info
 from crossllm.evaluation.common import EvaluationError, joint_range, parse_split, select_indices
 from crossllm.evaluation.retention import generate_unsplit_batched, retention_metrics
 from crossllm.evaluation.robustness import evaluate_robustness, load_patterns
 from crossllm.evaluation.sensitivity import COMMAND_SIGNALS, TEXT_SIGNALS, command_sensitivity, text_sensitivity
 from crossllm.evaluation.signals_eval import SignalRun, make_judge, max_new_tokens_for, run_signal, score_signal
+from crossllm.tasks import TASKS  # registers the built-in tasks
 
 SCHEMA_VERSION = 2
 
@@ -40,9 +44,6 @@ class Evaluator:
     def __init__(self, model, dataset, run_cfg, splits: list[str], signals: list[str] | None = None,
                  robustness: bool = False, patterns: list[str] | None = None, limit: int | None = None,
                  batch_size: int = 32, progress: bool = True):
-        import crossllm.tasks  # noqa: F401  (registers the built-in tasks)
-        from crossllm.tasks import TASKS
-
         self.dataset, self.cfg = dataset, run_cfg
         self.task = TASKS.get(run_cfg.task.name)(run_cfg, dataset, model)
         self.signals = _check_signals(signals, self.task)
@@ -131,8 +132,6 @@ def evaluate(model, dataset, run_cfg=None, split: str = "test", signals: list[st
              batch_size: int = 32, progress: bool = True) -> dict:
     """Score an in-memory CrossModel: ``{signal: {split: metrics}, "translate_retention": ...,
     "robustness": ...}`` (the per-checkpoint part of metrics.json)."""
-    from crossllm.config import RunConfig
-
     run_cfg = run_cfg or RunConfig(model=model.config)
     pats = patterns if isinstance(patterns, list) else load_patterns(patterns)
     ev = Evaluator(model, dataset, run_cfg, parse_split(split), signals, robustness, pats, limit, batch_size, progress)
@@ -143,8 +142,6 @@ def evaluate(model, dataset, run_cfg=None, split: str = "test", signals: list[st
 
 def load_eval_dataset(run_cfg, data: str | None):
     """--data, else the training run's data source (with its split scheme and seed)."""
-    from crossllm.data import DataError, load_dataset, resolve_data_root
-
     source = data if data is not None else run_cfg.data.source
     if source == "auto":  # as in training: CLANT where it can be found, else the synthetic set
         try:
@@ -158,9 +155,7 @@ def load_eval_dataset(run_cfg, data: str | None):
 def evaluate_command(checkpoint, data=None, split="test", signals=None, robustness=False, patterns=None,
                      limit=None, batch_size=32, out=None, progress: bool = True) -> Path:
     """Evaluate a checkpoint (or each checkpoint of a training directory); returns the output directory."""
-    from crossllm.checkpoint import read_meta
     from crossllm.evaluation.outputs import write_outputs
-    from crossllm.modeling import CrossModel
 
     t0 = time.time()
     splits = parse_split(split)
@@ -168,22 +163,19 @@ def evaluate_command(checkpoint, data=None, split="test", signals=None, robustne
     paths, run_dir = find_checkpoints(checkpoint)
     metas = [read_meta(p) for p in paths]
     run_cfg = run_config_of(metas[-1])
-    import crossllm.tasks  # noqa: F401  (registers the built-in tasks)
-    from crossllm.tasks import TASKS
-
     _check_signals(signals, TASKS.get(run_cfg.task.name))  # fail before loading the LLM
     dataset = load_eval_dataset(run_cfg, data)
-    model = CrossModel.from_pretrained(str(paths[0])).eval()
+    model = load_checkpoint(paths[0]).eval()
     ev = Evaluator(model, dataset, run_cfg, splits, signals, robustness, pats, limit, batch_size, progress)
     curve, final, loaded = [], None, metas[0]
     for i, (path, meta) in enumerate(zip(paths, metas)):
         if progress and len(paths) > 1:
             tqdm.write(f"checkpoint {i + 1}/{len(paths)}: {path}")
         if i > 0:
-            if same_model(loaded, meta, model):  # same run: swap the trainable weights only
-                load_weights(model, path)
+            if same_model(loaded, meta):  # same run: swap the trainable weights only
+                load_trainable_state(model, path)
             else:
-                model = CrossModel.from_pretrained(str(path)).eval()
+                model = load_checkpoint(path).eval()
             loaded = meta
         final = ev.evaluate(model)
         info = training_info(meta, run_config_of(meta), dataset, run_dir)
@@ -199,5 +191,5 @@ def evaluate_command(checkpoint, data=None, split="test", signals=None, robustne
                               "description_variant": 0, "robustness_patterns": pats if robustness else None,
                               "checkpoints_evaluated": len(paths), "wall_time_s": None},
                "checkpoints": curve}
-    write_outputs(out_dir, metrics, final.runs, t0, dataset)
+    write_outputs(out_dir, metrics, final.runs, t0, dataset, ev.task.judged_signals)
     return out_dir
