@@ -128,7 +128,7 @@ def with_gain(norm: MinMaxNormalizer, gain: float) -> MinMaxNormalizer:
     LSTM starts with input weights of about 1/sqrt(hidden), so unit-scale vision moves its
     gates by ~0.2; the colour of the manipulated cube, a product of vision and arm position,
     is then found late. Measured with the encoder alone (benchmarks/vision_gain.py): test
-    colour accuracy at 200 steps 48 % with gain 1, 96 % with gain 6."""
+    colour accuracy at 200 steps 56 % with gain 1, 92 % with gain 6."""
     if gain <= 0:
         raise ValueError(f"vision gain must be > 0, got {gain}")
     lo, hi = norm._require()
