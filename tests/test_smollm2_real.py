@@ -133,7 +133,7 @@ def test_cli_info_on_the_alias_prints_split_range_and_parameter_counts(smol):
     r = CliRunner().invoke(app, ["info", ALIAS])
     assert r.exit_code == 0, (r.output, r.exception)
     lines = r.stdout.splitlines()  # (stderr: the GGUF conversion's progress bars)
-    assert lines[0] == f"llama: split 15 (valid 1..29), hidden 576, CMT width {smol.cmt.width}"
+    assert lines[0] == f"llama: split 15 (valid 1..29), hidden 576, method cmt, CMT width {smol.cmt.width}"
     printed = {}
     for line in lines[1:]:
         m = re.fullmatch(r"  (\w+)\s+trainable\s+([\d,]+)\s+frozen\s+([\d,]+)", line)
