@@ -24,15 +24,17 @@ def _real_action(model, batch: int, seed: int = 0):
     return act
 
 
-@pytest.mark.parametrize("family", ["llama", "gpt2"])
+@pytest.mark.parametrize("family", ["llama", "gpt2", "t5", "bart"])
 def test_labelled_logits_give_the_full_path_loss_and_gradients(tiny_dir, family):
     m = _model(tiny_dir, family)
-    text = m.tokenize(["describe:", "execute: push the red cube now"], ["push red", ""])
+    text = m.tokenize(["describe:", "execute: push the red cube now"], ["push the red cube", ""])
     act = _real_action(m, 2)
     full, rows = m(text, act, logits=True), m(text, act, logits="labelled")
-    assert rows.logits.shape[0] == int((text.labels[:, 1:] != -100).sum()) < full.logits.shape[0] * full.logits.shape[1]
-    a = language_ce(full.logits, text.labels, False)
-    b = language_ce(rows.logits, text.labels, False, rows.logit_labels)
+    enc_dec = m.is_encoder_decoder
+    labelled = text.labels if enc_dec else text.labels[:, 1:]  # decoder-only: position t predicts t+1
+    assert rows.logits.shape[0] == int((labelled != -100).sum()) < full.logits.shape[0] * full.logits.shape[1]
+    a = language_ce(full.logits, text.labels, enc_dec)
+    b = language_ce(rows.logits, text.labels, enc_dec, rows.logit_labels)
     assert torch.allclose(a, b, atol=1e-6)
     params = [m.cmt.residual.weight, m.cmt.lang_in.weight, m.action_encoder.lstm.weight_ih_l0]
     for ga, gb in zip(torch.autograd.grad(a, params), torch.autograd.grad(b, params)):

@@ -139,12 +139,23 @@ class EncoderDecoderAdapter(SplitAdapter):
             return hidden
         return self.encoder_part(hidden, None, attention_mask, self.split, self.num_blocks, finish=True)
 
-    def upper_logits(self, hidden: Tensor, attention_mask: Tensor, decoder_input_ids: Tensor | None = None) -> Tensor:
+    def upper_logits(self, hidden: Tensor, attention_mask: Tensor, decoder_input_ids: Tensor | None = None,
+                     rows: Tensor | None = None) -> Tensor:
+        """Logits (B, L_dec, V), or (N, V) at the N decoder positions where the (B, L_dec) bool
+        ``rows`` is set (training reads the head only where a label is, not on padding)."""
         from transformers.modeling_outputs import BaseModelOutput
 
         enc = BaseModelOutput(last_hidden_state=self.encoder_output(hidden, attention_mask))
-        out = self.llm(encoder_outputs=enc, attention_mask=attention_mask,
-                       decoder_input_ids=decoder_input_ids, use_cache=False)
+        # the head is selected on its input, so whatever the family does before it (T5's
+        # d_model**-0.5 rescaling) and after it (BART's final_logits_bias) stays HF's own
+        head = self.llm.get_output_embeddings()
+        handle = None if rows is None else head.register_forward_pre_hook(lambda _m, args: (args[0][rows],))
+        try:
+            out = self.llm(encoder_outputs=enc, attention_mask=attention_mask,
+                           decoder_input_ids=decoder_input_ids, use_cache=False)
+        finally:
+            if handle is not None:
+                handle.remove()
         return out.logits
 
     def generate(self, hidden: Tensor, attention_mask: Tensor, **gen_kwargs) -> Tensor:

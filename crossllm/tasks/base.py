@@ -80,7 +80,7 @@ class Task(ABC):
         text = model.tokenize(batch.prompts, batch.targets, max_len=self.cfg.data.max_language_tokens)
         lower = lower_fn(text) if lower_fn is not None else None
         forward = forward or model
-        want = ("labelled" if not model.is_encoder_decoder else True) if batch.language_loss == "ce" else False
+        want = "labelled" if batch.language_loss == "ce" else False
         out = forward(text, batch.action.to(model.device), lower=lower, logits=want)
         if batch.language_loss == "ce":
             l_lang = language_ce(out.logits, text.labels, model.is_encoder_decoder, out.logit_labels)

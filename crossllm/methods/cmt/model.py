@@ -84,7 +84,7 @@ class CMTModel(CrossModel):
     def forward(self, text: TextBatch, action: ActionBatch, lower: Tensor | None = None,
                 logits: bool | str = True, joints: bool = True) -> CrossOutput:
         """``logits``: True for all positions, False for none, ``"labelled"`` for the rows that
-        predict a label only (decoder-only models; training's cross-entropy needs no more)."""
+        predict a label only (training's cross-entropy needs no more)."""
         low = self.lower(text.input_ids, text.attention_mask) if lower is None else lower
         memory = self.action_memory(action)
         hidden, h = self.cmt(low, self.positions(text.attention_mask), memory, text.attention_mask)
@@ -99,7 +99,10 @@ class CMTModel(CrossModel):
             # the decoder inputs HF would derive from the labels, without the loss HF would
             # then compute too (a log-softmax over the vocabulary that nothing reads)
             dec_ids = self.llm.prepare_decoder_input_ids_from_labels(labels=text.labels)
-            out_logits = self.adapter.upper_logits(hidden, text.attention_mask, decoder_input_ids=dec_ids)
+            rows = text.labels != IGNORE if logits == "labelled" else None  # decoder position t predicts label t
+            out_logits = self.adapter.upper_logits(hidden, text.attention_mask, decoder_input_ids=dec_ids, rows=rows)
+            if rows is not None:
+                return CrossOutput(low, hidden, pooled, traj, out_logits, text.labels[rows])
         elif logits == "labelled" and text.labels is not None:  # position t predicts token t+1
             rows = F.pad(text.labels[:, 1:] != IGNORE, (0, 1), value=False)
             out_logits = self.adapter.upper_logits(hidden, text.attention_mask, rows=rows)
