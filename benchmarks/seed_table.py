@@ -57,9 +57,10 @@ def main(paths: list[str]) -> None:
             except (TypeError, KeyError, AttributeError):
                 vals.append(None)
         nums = [v for v in vals if isinstance(v, (int, float))]
-        cells = [("–" if v is None else (v if isinstance(v, str) else f"{v:.1f}")) for v in vals]
-        mean = f"{np.mean(nums):.1f}" if len(nums) == len(vals) and nums else ""
-        spread = f"{max(nums) - min(nums):.1f}" if len(nums) == len(vals) and nums else ""
+        fmt = "{:.2f}" if "NRMSE" in name else "{:.1f}"  # NRMSE targets sit at 1.0 and 0.85
+        cells = [("–" if v is None else (v if isinstance(v, str) else fmt.format(v))) for v in vals]
+        mean = fmt.format(np.mean(nums)) if len(nums) == len(vals) and nums else ""
+        spread = fmt.format(max(nums) - min(nums)) if len(nums) == len(vals) and nums else ""
         print(f"| {name} | " + " | ".join(cells) + f" | {mean} | {spread} |")
 
 
