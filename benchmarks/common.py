@@ -46,9 +46,12 @@ def data_tokenizer(dataset, vocab_size: int = 8000):
     from tokenizers import Tokenizer, decoders, models, pre_tokenizers, processors, trainers
     from transformers import PreTrainedTokenizerFast
 
-    from crossllm.tasks.signals import SIGNAL_PROMPTS, TRANSLATE_PROMPTS
+    from crossllm.adapters.t5 import T5Adapter
+    from crossllm.tasks.signals import SIGNAL_PROMPTS
 
-    texts = list(SIGNAL_PROMPTS.values()) + list(TRANSLATE_PROMPTS.values())
+    # T5's translate prompt once per model type it covers (t5, mt5), as the former per-type
+    # prompt table listed it: how often a text occurs changes the BPE merges, hence the ids
+    texts = list(SIGNAL_PROMPTS.values()) + [T5Adapter.translate_prompt for _ in T5Adapter.model_types]
     for s in dataset.samples:
         texts += [s.sentence, s.translation, *s.descriptions]
     tok = Tokenizer(models.BPE(unk_token="<unk>"))

@@ -24,6 +24,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from . import __version__
+from .adapters import adapter_for
 from .errors import CheckpointError
 from .schema import to_dict
 
@@ -47,12 +48,12 @@ def _sha256(path: Path) -> str:
 
 
 def llm_fingerprint(llm) -> dict[str, Any]:
-    """What must match between a checkpoint's base LLM and the one it is loaded onto."""
-    c = llm.config
-    return {"model_type": c.model_type, "hidden_size": int(getattr(c, "d_model", None) or c.hidden_size),
-            "vocab_size": int(c.vocab_size),
-            "num_layers": int(getattr(c, "num_layers", None) or getattr(c, "num_hidden_layers", 0)
-                              or getattr(c, "encoder_layers", 0) or getattr(c, "n_layer", 0))}
+    """What must match between a checkpoint's base LLM and the one it is loaded onto. The
+    family's adapter knows where its config keeps the width and how many blocks ``split``
+    indexes (the encoder's for encoder-decoder models)."""
+    adapter = adapter_for(llm)
+    return {"model_type": llm.config.model_type, "hidden_size": adapter.hidden_size,
+            "vocab_size": int(llm.config.vocab_size), "num_layers": adapter.num_blocks}
 
 
 def write_atomic_dir(final: Path, write: callable) -> Path:

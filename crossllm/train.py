@@ -71,20 +71,16 @@ def build(cfg: RunConfig, dataset=None, model=None):
     return dataset, model, task
 
 
-# Families with a learned position table: a longer sequence is an index error deep in torch.
-# (Rotary and relative-position models have no hard limit.)
-_POSITION_TABLES = {"gpt2": "n_positions", "bart": "max_position_embeddings", "mbart": "max_position_embeddings"}
-
-
 def _fit_language_length(cfg: RunConfig, model) -> None:
-    """Lower data.max_language_tokens (with a warning) so the longest sequence fits the model."""
-    key = _POSITION_TABLES.get(model.config_model_type)
-    limit = getattr(model.llm.config, key, None) if key else None
+    """Lower data.max_language_tokens (with a warning) so the longest sequence fits the model's
+    learned position table (a longer one is an index error deep in torch)."""
+    limit = model.adapter.max_positions()
     if limit is None:
         return
     # decoder-only: prompt + target + EOS is one sequence; encoder-decoder: each side alone
     fits = limit if model.is_encoder_decoder else (limit - 1) // 2
     if cfg.data.max_language_tokens > fits:
+        key = model.adapter.position_table_key
         warnings.warn(f"data.max_language_tokens={cfg.data.max_language_tokens} exceeds what "
                       f"{model.config_model_type} ({key}={limit}) can take; inputs and targets are truncated "
                       f"to {fits} tokens", stacklevel=3)

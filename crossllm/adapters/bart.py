@@ -9,6 +9,7 @@ from .base import EncoderDecoderAdapter, register_adapter
 @register_adapter("bart", "mbart")
 class BartAdapter(EncoderDecoderAdapter):
     lora_target_modules = ("q_proj", "v_proj")
+    position_table_key = "max_position_embeddings"
 
     @property
     def blocks(self) -> nn.ModuleList:

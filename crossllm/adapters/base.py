@@ -101,8 +101,22 @@ class SplitAdapter(ABC):
         Default: unchanged (the split is at an already normalised output)."""
         return hidden
 
-    # LoRA defaults for the baselines: names of the linear layers to adapt.
+    # LoRA defaults for the baselines: names of the linear layers to adapt, used only where
+    # peft has no default for the model type (crossllm.methods.lora.mixin).
     lora_target_modules: ClassVar[tuple[str, ...]] = ()
+
+    # --- family facts the tasks ask for (so no task looks at config.model_type)
+    # The translate prompt a base model of the family answers ("{sentence}" is replaced).
+    translate_prompt: ClassVar[str] = "Translate English to German: {sentence}\nGerman:"
+    # h-vector loss: a prompt whose frozen states make the LLM say "{text}" (T5 echoes it).
+    echo_prompt: ClassVar[str] = "{text}"
+    # The config field with the size of a learned position table: a longer sequence is an
+    # index error deep in torch. None: rotary or relative positions, no hard limit.
+    position_table_key: ClassVar[str | None] = None
+
+    def max_positions(self) -> int | None:
+        """The longest sequence the position table takes (None: no hard limit)."""
+        return getattr(self.config, self.position_table_key, None) if self.position_table_key else None
 
     def upper_module_prefixes(self) -> list[str]:
         """Qualified-name prefixes of the modules above the split (for CMT + LoRA)."""

@@ -17,9 +17,6 @@ import torch
 from .base import SignalBatch, Task, register_task
 from .signals import SIGNAL_PROMPTS, signal_action, translate_prompt
 
-# h-vector loss: the frozen states of a prompt that makes the LLM say the target (T5 echoes)
-ECHO_PROMPTS = {"t5": "translate English to English: {text}", "mt5": "translate English to English: {text}"}
-
 
 @register_task("nico")
 class NicoTask(Task):
@@ -51,7 +48,8 @@ class NicoTask(Task):
         prompts = [template.format(description=d) for d in descriptions]
         targets = descriptions if signal in ("describe", "repeat_language") else ["" for _ in samples]
         if self.cfg.train.loss == "h_vector":
-            echo = ECHO_PROMPTS.get(self.model.config_model_type, "{text}")
+            # the frozen states of a prompt that makes the LLM say the target (T5 echoes)
+            echo = self.model.adapter.echo_prompt
             return SignalBatch(signal, prompts, None, action, target, "mse_text", indices, targets,
                                [echo.format(text=t) for t in targets])
         return SignalBatch(signal, prompts, targets, action, target, "ce", indices, targets)

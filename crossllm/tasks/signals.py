@@ -10,12 +10,8 @@ from torch import Tensor
 from ..action import ActionBatch
 from ..action_io import pad_sequences
 
-# Per-family default for the translate prompt; "{sentence}" is replaced.
-TRANSLATE_PROMPTS = {
-    "t5": "translate English to German: {sentence}",
-    "mt5": "translate English to German: {sentence}",
-}
-DEFAULT_TRANSLATE_PROMPT = "Translate English to German: {sentence}\nGerman:"
+# The default translate prompt is a family fact: ``SplitAdapter.translate_prompt``.
+
 # An instruct model asked through its chat template answers with one sentence and ends it;
 # asked with a raw prompt it rambles on to the token limit, and retention would be measured
 # on that tail.
@@ -38,8 +34,7 @@ def translate_prompt(model, task_cfg, sentence: str) -> str:
     chat = uses_chat_template(model, task_cfg)
     template = task_cfg.translate_prefix
     if template is None:
-        template = CHAT_TRANSLATE_PROMPT if chat else TRANSLATE_PROMPTS.get(model.config_model_type,
-                                                                            DEFAULT_TRANSLATE_PROMPT)
+        template = CHAT_TRANSLATE_PROMPT if chat else model.adapter.translate_prompt
     elif "{sentence}" not in template:
         template = template + "{sentence}"
     text = template.format(sentence=sentence)
