@@ -68,8 +68,8 @@ def main() -> None:
         rng = joint_range(dataset.test)
         run = run_signal(model, task, "describe", "test", idx, 36, max_new_tokens=8, progress=False)
         samples = [dataset.test[i] for i in idx]
-        variants_ok = [normalize_text(o) in {normalize_text(task.description(s, None, k)) for k in range(4)}
-                       for o, s in zip(run.outputs, samples)]
+        variants_ok = [normalize_text(o) in {normalize_text(v) for v in vs}
+                       for o, vs in zip(run.outputs, task.reference_variants("describe", samples))]
         sens = text_sensitivity(model, task, "describe", "test", idx, 36, outputs=run.outputs, max_new_tokens=8)
         ex = run_signal(model, task, "execute", "test", idx, 36, language=False, progress=False)
         cmd = command_sensitivity(model, task, "test", idx, 36, rng)

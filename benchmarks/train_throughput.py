@@ -34,11 +34,10 @@ def prefill(trainer) -> float:
     n = len(task.samples("train"))
     t0 = time.perf_counter()
     for signal in trainer.signals:
-        for variant in range(4) if trainer.cfg.task.name == "nico" else [None]:
+        for variant in range(task.variant_count("train")):
             for start in range(0, n, b):
                 idx = list(range(start, min(n, start + b)))
-                batch = task.batch(signal, "train", idx, None, variant=variant) if variant is not None \
-                    else task.batch(signal, "train", idx, None)
+                batch = task.batch(signal, "train", idx, None, variant=variant)
                 trainer.cache(trainer.model.tokenize(batch.prompts, batch.targets,
                                                      max_len=trainer.cfg.data.max_language_tokens))
                 if batch.hidden_targets is not None:

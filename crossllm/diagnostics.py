@@ -4,10 +4,10 @@ A recipe can lower every loss while the CMT learns a constant offset that ignore
 action (a soft prompt): describe then says the most frequent description whatever the
 robot did. Two numbers on a fixed probe batch show it while training runs:
 
-- ``sensitivity``: for signals that read an action (describe, repeat action), the share of
-  probe samples whose teacher-forced greedy tokens change when the sample gets another
-  sample's action (a partner with another description), and the mean absolute change of
-  the labelled logits. 0 means the language output ignores the action.
+- ``sensitivity``: for the task's signals that read an action (``text_sensitivity_signals``;
+  nico: describe, repeat action), the share of probe samples whose teacher-forced greedy
+  tokens change when the sample gets another sample's action (a partner with another
+  description), and the mean absolute change of the labelled logits. 0 means the language output ignores the action.
 - ``residual_ratio``: per signal, the mean over valid tokens of |W·x| / |h|, how strongly
   the CMT rewrites the LLM's states at the split (translate should stay near 0).
 """
@@ -17,9 +17,8 @@ import numpy as np
 import torch
 
 from .evaluation.common import select_indices
-from .evaluation.sensitivity import partners, task_description_key
-
-ACTION_READING_SIGNALS = ("describe", "repeat_action")
+from .evaluation.sensitivity import partners
+from .evaluation.signals_eval import task_batch
 
 
 def residual_ratio(hidden: torch.Tensor, lower: torch.Tensor, mask: torch.Tensor) -> float:
@@ -39,14 +38,8 @@ class ActionProbe:
             self.split = split
         self.indices = select_indices(n, size)
         samples = task.samples(self.split)
-        keys = [task_description_key(task, samples[i]) for i in self.indices]
+        keys = [task.sensitivity_key(samples[i]) for i in self.indices]
         self.partner = [self.indices[q] for q in partners(keys, list(range(len(self.indices))))]
-
-    def _batch(self, signal: str, indices: list[int]):
-        try:
-            return self.task.batch(signal, self.split, indices, None, variant=0)
-        except TypeError:  # a task without description variants
-            return self.task.batch(signal, self.split, indices, None)
 
     @torch.no_grad()
     def __call__(self, model, signals) -> dict:
@@ -54,13 +47,13 @@ class ActionProbe:
         model.eval()
         result: dict = {"residual_ratio": {}, "sensitivity": {}}
         for signal in signals:
-            b = self._batch(signal, self.indices)
+            b = task_batch(self.task, signal, self.split, self.indices)
             text = model.tokenize(b.prompts, b.targets, max_len=self.task.cfg.data.max_language_tokens)
-            reads = signal in ACTION_READING_SIGNALS and b.targets is not None and text.labels is not None
+            reads = signal in self.task.text_sensitivity_signals and b.targets is not None and text.labels is not None
             out = model(text, b.action.to(model.device), logits=reads, joints=False)
             result["residual_ratio"][signal] = residual_ratio(out.hidden, out.lower, text.attention_mask)
             if reads:
-                other = self._batch(signal, self.partner).action.to(model.device)
+                other = task_batch(self.task, signal, self.split, self.partner).action.to(model.device)
                 swapped = model(text, other, lower=out.lower, logits=True, joints=False)
                 result["sensitivity"][signal] = _token_change(out.logits, swapped.logits, text.labels,
                                                               model.is_encoder_decoder)

@@ -104,7 +104,7 @@ def evaluate_robustness(model, task, split: str, indices: list[int], patterns: l
     Only trajectories are computed (``model.act``): no text is generated, as none is scored.
     ``execute_run``: the execute signal's run on the same samples; where its prompts are the
     baseline pattern's, its trajectories are reused instead of computing them again."""
-    if "execute" not in getattr(task, "signals", ()):
+    if "execute" not in task.signals:
         raise EvaluationError(f"--robustness needs a task with the 'execute' signal; task {task.name!r} has "
                               f"{', '.join(task.signals)}")
     from crossllm.tasks.signals import SIGNAL_PROMPTS

@@ -22,7 +22,7 @@ from crossllm.evaluation.checkpoints import find_checkpoints, run_config_of, sam
 from crossllm.evaluation.common import EvaluationError, joint_range, parse_split, select_indices
 from crossllm.evaluation.retention import generate_unsplit_batched, retention_metrics
 from crossllm.evaluation.robustness import evaluate_robustness, load_patterns
-from crossllm.evaluation.sensitivity import COMMAND_SIGNALS, TEXT_SIGNALS, command_sensitivity, text_sensitivity
+from crossllm.evaluation.sensitivity import command_sensitivity, text_sensitivity
 from crossllm.evaluation.signals_eval import SignalRun, make_judge, max_new_tokens_for, run_signal, score_signal
 from crossllm.tasks import TASKS  # registers the built-in tasks
 
@@ -87,10 +87,10 @@ class Evaluator:
     def _sensitivity(self, model, run: SignalRun, split: str) -> dict | None:
         """Action sensitivity of describe / repeat action (text) and execute (trajectory),
         reusing the run's own outputs: only the swapped pass is extra."""
-        if run.signal in TEXT_SIGNALS and run.outputs is not None:
+        if run.signal in self.task.text_sensitivity_signals and run.outputs is not None:
             return text_sensitivity(model, self.task, run.signal, split, run.indices, self.batch_size,
                                     outputs=run.outputs, max_new_tokens=run.max_new_tokens)
-        if run.signal in COMMAND_SIGNALS:
+        if run.signal in self.task.command_sensitivity_signals:
             return command_sensitivity(model, self.task, split, run.indices, self.batch_size, self.ranges[split],
                                        predicted=run.predicted)
         return None

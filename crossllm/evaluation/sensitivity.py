@@ -32,9 +32,6 @@ import torch
 from crossllm.evaluation.common import chunks
 from crossllm.evaluation.metrics import normalize_text
 
-TEXT_SIGNALS = ("describe", "repeat_action")
-COMMAND_SIGNALS = ("execute",)
-
 
 def partners_where(n: int, ok: Callable[[int, int], bool]) -> list[int]:
     """For each position p < n, the nearest later position q (cyclically) with ``ok(p, q)``;
@@ -62,7 +59,7 @@ def text_sensitivity(model, task, signal: str, split: str, indices: list[int], b
     batch_fn = batch_fn or task_batch
     n = len(indices)
     samples = task.samples(split)
-    keys = [task_description_key(task, samples[i]) for i in indices]
+    keys = [task.sensitivity_key(samples[i]) for i in indices]
     pos = partners(keys, list(range(n)))
     valid = [p for p in range(n) if pos[p] != p]
     own = batch_fn(task, signal, split, list(indices))
@@ -104,7 +101,7 @@ def command_partners(task, samples: Sequence, indices: Sequence[int]) -> tuple[l
         pos = partners_where(n, lambda p, q: str(getattr(rows[q], "action", q)) != str(getattr(rows[p], "action", p)))
         return pos, [None if q == p else np.asarray(rows[q].joints, dtype=np.float64) for p, q in enumerate(pos)]
     refs = reference_trajectories(task.dataset)
-    keys = [task_description_key(task, s) for s in rows]
+    keys = [task.sensitivity_key(s) for s in rows]
 
     def commanded(p: int, q: int) -> str | None:
         """The action code q's command names in p's scene (None: not in it, or p's own)."""
@@ -155,13 +152,6 @@ def command_sensitivity(model, task, split: str, indices: list[int], batch_size:
                 change.append(100.0 * _rmse(pred_own[k][1:m], pred_swap[k][1:m]) / span)
     return {"n": len(follows), "command_following": float(np.mean(follows)) if follows else None,
             "trajectory_change": float(np.mean(change)) if change else None}
-
-
-def task_description_key(task, sample) -> str:
-    """The canonical description (what describe should say), or the action code."""
-    if hasattr(task, "description"):
-        return task.description(sample, None, 0)
-    return str(getattr(sample, "action", ""))
 
 
 def _rmse(a: np.ndarray, b: np.ndarray) -> float:

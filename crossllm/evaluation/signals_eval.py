@@ -149,7 +149,7 @@ def language_metrics(empty_target: bool, outputs: list[str], references: list[st
         return {"target": "empty", **result}
     result = {"target": "text", "sentence_accuracy": exact_match(outputs, references),
               "bleu2": bleu2(outputs, references), **result}
-    if variants is not None:  # describe: any of the sample's 4 (synonym) descriptions counts
+    if variants is not None:  # e.g. describe: any of the sample's 4 (synonym) descriptions counts
         hits = [normalize_text(o) in {normalize_text(v) for v in vs} for o, vs in zip(outputs, variants)]
         result["sentence_accuracy_any_variant"] = float(np.mean(hits))
     return result
@@ -199,9 +199,7 @@ def score_signal(run: SignalRun, task, value_range: tuple[float, float],
     samples = [task.samples(run.split)[i] for i in run.indices]
     metrics: dict = {"n": len(run.indices)}
     if run.outputs is not None:
-        variants = None
-        if run.signal == "describe" and hasattr(task, "description"):
-            variants = [[task.description(s, None, v) for v in range(len(s.descriptions))] for s in samples]
+        variants = task.reference_variants(run.signal, samples)
         empty = has_empty_target(task, run.signal, run.references)
         metrics["language"] = language_metrics(empty, run.outputs, run.references, variants)
     metrics["action"] = action_metrics(run.predicted, run.target, value_range)

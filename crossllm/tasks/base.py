@@ -57,6 +57,10 @@ class Task(ABC):
     # What evaluation needs to know of a signal, so it never tests a task by name:
     empty_target_signals: ClassVar[tuple[str, ...]] = ()  # language target is EOS only: emptiness is scored
     judged_signals: ClassVar[tuple[str, ...]] = ()  # action target is a whole demonstration: judged
+    # the text should read the action: does it change with another sample's action?
+    text_sensitivity_signals: ClassVar[tuple[str, ...]] = ()
+    # the trajectory should follow the command: does it follow another sample's command?
+    command_sensitivity_signals: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, run_config, dataset, model):
         self.cfg = run_config
@@ -72,6 +76,19 @@ class Task(ABC):
         """The batch of ``signal`` for ``indices`` of ``split``. ``variant``: which of a sample's
         descriptions to use (0: the canonical one, as evaluation asks; None: drawn with ``rng``);
         a task whose samples have one description ignores it."""
+
+    def variant_count(self, split: str) -> int:
+        """How many values ``variant`` takes in :meth:`batch` on ``split`` (0..n-1)."""
+        return 1
+
+    def reference_variants(self, signal: str, samples: list) -> list[list[str]] | None:
+        """Per sample, every language output that counts as right for ``signal`` (evaluation
+        scores it as ``sentence_accuracy_any_variant``); None: the reference alone counts."""
+        return None
+
+    def sensitivity_key(self, sample) -> str:
+        """What a sensitivity partner must differ in from ``sample``: by default its action code."""
+        return str(getattr(sample, "action", ""))
 
     def loss(self, batch: SignalBatch, lower_fn=None, forward=None) -> tuple[Tensor, dict[str, float]]:
         """``alpha·L_lang + beta·L_act``; ``lower_fn(text)`` supplies (cached) lower states and

@@ -23,12 +23,27 @@ class NicoTask(Task):
     signals = ("translate", "describe", "execute", "repeat_action", "repeat_language")
     empty_target_signals = ("execute", "repeat_action")
     judged_signals = ("execute", "repeat_action")
+    text_sensitivity_signals = ("describe", "repeat_action")
+    command_sensitivity_signals = ("execute",)
 
     def description(self, sample, rng: torch.Generator | None, variant: int | None = None) -> str:
         if variant is None:
             variant = int(torch.randint(len(sample.descriptions), (1,), generator=rng)) if rng is not None else 0
         text = sample.descriptions[variant]
         return text.replace("-", " ") if self.cfg.data.replace_hyphens else text
+
+    def variant_count(self, split: str) -> int:
+        return max((len(s.descriptions) for s in self.samples(split)), default=1)
+
+    def reference_variants(self, signal: str, samples: list) -> list[list[str]] | None:
+        """describe: any of a sample's descriptions (synonyms) is right."""
+        if signal != "describe":
+            return None
+        return [[self.description(s, None, v) for v in range(len(s.descriptions))] for s in samples]
+
+    def sensitivity_key(self, sample) -> str:
+        """The canonical description: what describe should say."""
+        return self.description(sample, None, 0)
 
     def batch(self, signal: str, split: str, indices: list[int], rng: torch.Generator | None,
               variant: int | None = None) -> SignalBatch:
