@@ -23,7 +23,8 @@ from _tiny import TINY, tiny_overrides, workdir  # the seconds-long smoke-test m
 
 
 class GPTNeoXAdapter(DecoderOnlyAdapter):
-    lora_target_modules = ("query_key_value",)  # for the LoRA baselines (model.method=cmt-lora)
+    # The LoRA baselines take peft's targets for gpt_neox (query_key_value); a family peft does
+    # not map would name them here: lora_target_modules = (...).
 
     @property
     def blocks(self) -> nn.ModuleList:

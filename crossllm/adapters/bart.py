@@ -8,7 +8,7 @@ from .base import EncoderDecoderAdapter, register_adapter
 
 @register_adapter("bart", "mbart")
 class BartAdapter(EncoderDecoderAdapter):
-    lora_target_modules = ("q_proj", "v_proj")
+    lora_target_modules = ("q_proj", "v_proj")  # peft's default for bart; peft has none for mbart
     position_table_key = "max_position_embeddings"
 
     @property

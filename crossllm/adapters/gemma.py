@@ -25,7 +25,6 @@ from .base import DecoderOnlyAdapter, register_adapter
 
 @register_adapter("gemma2", "gemma3_text")
 class GemmaAdapter(DecoderOnlyAdapter):
-    lora_target_modules = ("q_proj", "v_proj")
 
     def __init__(self, llm: nn.Module, split: int | None = None):
         if getattr(llm.config, "use_bidirectional_attention", False):

@@ -8,7 +8,6 @@ from .base import DecoderOnlyAdapter, register_adapter
 
 @register_adapter("gpt2")
 class GPT2Adapter(DecoderOnlyAdapter):
-    lora_target_modules = ("c_attn",)
     position_table_key = "n_positions"
 
     @property

@@ -9,7 +9,6 @@ from .base import DecoderOnlyAdapter, register_adapter
 
 @register_adapter("llama", "mistral", "qwen2")
 class LlamaAdapter(DecoderOnlyAdapter):
-    lora_target_modules = ("q_proj", "v_proj")
 
     @property
     def blocks(self) -> nn.ModuleList:

@@ -8,7 +8,6 @@ from .base import EncoderDecoderAdapter, register_adapter
 
 @register_adapter("t5", "mt5")
 class T5Adapter(EncoderDecoderAdapter):
-    lora_target_modules = ("q", "v")
     translate_prompt = "translate English to German: {sentence}"  # T5's own task prefix
     echo_prompt = "translate English to English: {text}"
 

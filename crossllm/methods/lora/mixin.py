@@ -52,8 +52,13 @@ class LoRAMixin:
         self.train(self.training)  # the new LoRA dropouts start in training mode; align them
 
     def _target_names(self) -> tuple[str, ...]:
-        """Leaf names to adapt: the config's, else the family default (``q``/``v`` projections)."""
-        names = self.config.lora.target_modules or self.adapter.lora_target_modules
+        """Leaf names to adapt: the config's, else peft's default for the model type (the
+        ``q``/``v`` projections), else the adapter's ``lora_target_modules`` (for the model
+        types peft does not map, such as mbart)."""
+        from peft.utils import TRANSFORMERS_MODELS_TO_LORA_TARGET_MODULES_MAPPING as PEFT_DEFAULTS
+
+        names = (self.config.lora.target_modules or PEFT_DEFAULTS.get(self.config_model_type)
+                 or self.adapter.lora_target_modules)
         if not names:
             raise ConfigError(f"no default LoRA targets for {self.config_model_type}; set model.lora.target_modules")
         return tuple(names)
