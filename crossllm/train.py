@@ -88,6 +88,9 @@ def _fit_language_length(cfg: RunConfig, model) -> None:
 
 
 def _lr_factor(cfg, step: int, total: int) -> float:
+    """The lr multiplier of ``step`` (0-based). Not transformers.get_scheduler: its linear warmup
+    gives lr 0 at step 0 (a wasted step) where this gives 1/warmup_steps, and the shipped
+    recipes were measured with this schedule."""
     if cfg.warmup_steps and step < cfg.warmup_steps:
         return (step + 1) / cfg.warmup_steps
     if cfg.schedule == "constant":
@@ -101,14 +104,19 @@ def _lr_factor(cfg, step: int, total: int) -> float:
 class Trainer:
     def __init__(self, cfg: RunConfig, dataset=None, model=None, progress: bool = True):
         from accelerate import Accelerator, DistributedDataParallelKwargs
+        from accelerate.utils import is_tensorboard_available
 
         self.cfg = cfg
         tc = cfg.train
+        self.out = Path(cfg.out).expanduser().resolve()  # reported in TrainResult.out and by the CLI
         # the model is built after the accelerator (which sets the device): ask its class
         unused = METHODS.get(cfg.model.method).model_cls.ddp_find_unused_parameters
         ddp = DistributedDataParallelKwargs(find_unused_parameters=unused)
+        # TensorBoard scalars go through accelerate's tracker, into <out>/tensorboard (_Logger).
+        # tensorboard is optional: asked for without it, accelerate would warn on every run
         self.accelerator = Accelerator(cpu=tc.device == "cpu", mixed_precision=tc.mixed_precision,
-                                       kwargs_handlers=[ddp])
+                                       kwargs_handlers=[ddp], project_dir=str(self.out),
+                                       log_with="tensorboard" if is_tensorboard_available() else None)
         torch.manual_seed(tc.seed)
         random.seed(tc.seed)
         np.random.seed(tc.seed)
@@ -122,7 +130,6 @@ class Trainer:
         self.model.to(self.accelerator.device)
         if tc.gradient_checkpointing:
             checkpoint_upper_blocks(self.model)
-        self.out = Path(cfg.out).expanduser().resolve()  # reported in TrainResult.out and by the CLI
         self.progress = progress
         self.probs = cfg.task.probabilities()
         unknown = sorted(set(self.probs) - set(self.task.signals))
@@ -222,7 +229,7 @@ class Trainer:
             (self.out / "config.yaml").write_text(_yaml(to_dict(self.cfg)))
             if resume:
                 _trim_metrics(self.out / "metrics.jsonl", self.step)
-        log = _Logger(self.out, acc.is_main_process, self.progress, self.total_steps, self.step)
+        log = _Logger(acc, self.out, self.progress, self.total_steps, self.step)
         save_every, eval_every = self._every(tc.save_every), self._every(tc.eval_every)
         t0 = time.time()
         try:
@@ -386,21 +393,19 @@ def _yaml(data: dict) -> str:
 
 
 class _Logger:
-    """JSON-lines metrics, TensorBoard scalars (if installed) and a progress bar."""
+    """JSON-lines metrics, the accelerator's trackers (TensorBoard, if installed) and a progress bar."""
 
-    def __init__(self, out: Path, main: bool, progress: bool, total: int, start: int):
-        self.main = main
+    TENSORBOARD_DIR = "tensorboard"  # accelerate's tracker writes to <project_dir>/<project_name>
+
+    def __init__(self, accelerator, out: Path, progress: bool, total: int, start: int):
+        self.acc = accelerator
+        self.main = accelerator.is_main_process
         self.ema: dict[str, float] = {}
-        self.file = self.tb = self.bar = None
-        if not main:
+        self.file = self.bar = None
+        if not self.main:
             return
         self.file = open(out / "metrics.jsonl", "a", buffering=1)  # line-buffered: a crash loses no finished step
-        try:
-            from torch.utils.tensorboard import SummaryWriter
-
-            self.tb = SummaryWriter(str(out / "tensorboard"))
-        except ImportError:
-            self.tb = None
+        accelerator.init_trackers(self.TENSORBOARD_DIR)
         if progress:
             from tqdm.auto import tqdm
 
@@ -412,9 +417,7 @@ class _Logger:
         self.file.write(json.dumps(rec) + "\n")
         s = rec["signal"]
         self.ema[s] = rec["loss"] if s not in self.ema else 0.9 * self.ema[s] + 0.1 * rec["loss"]
-        if self.tb is not None:
-            for k in ("loss", "language", "action"):
-                self.tb.add_scalar(f"train/{s}/{k}", rec[k], rec["step"])
+        self.acc.log({f"train/{s}/{k}": rec[k] for k in ("loss", "language", "action")}, step=rec["step"])
         if self.bar is not None:
             self.bar.update(1)
             self.bar.set_postfix({k[:8]: f"{v:.3f}" for k, v in self.ema.items()}, refresh=False)
@@ -424,15 +427,16 @@ class _Logger:
             return
         self.file.write(json.dumps(rec) + "\n")
         self.file.flush()
-        if self.tb is not None:
-            for kind in ("eval", "probe"):
-                for name, value in _flatten(rec.get(kind, {})).items():
-                    self.tb.add_scalar(f"{kind}/{name}", value, rec["step"])
+        self.acc.log({f"{kind}/{name}": value for kind in ("eval", "probe")
+                      for name, value in _flatten(rec.get(kind, {})).items()}, step=rec["step"])
 
     def close(self) -> None:
         if self.file:
             self.file.close()
-        if self.tb is not None:
-            self.tb.close()
+        # not accelerator.end_training(): that also destroys the process group, which the final
+        # checkpoint's barrier still needs (and so does a later Trainer in this process)
+        for tracker in self.acc.trackers:
+            tracker.finish()
+        self.acc.trackers.clear()  # a later fit() starts its own
         if self.bar is not None:
             self.bar.close()
