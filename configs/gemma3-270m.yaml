@@ -7,6 +7,8 @@
 # SmolLM2's 10x, |W·x|/|h| was 0.12 at step 136 (SmolLM2: 0.93) and only 12.5 % of the probe's
 # describe outputs changed with the action (SmolLM2: 75 %). Adam moves W by ~lr per step
 # whatever the gradient's scale, so 75x gives W the SmolLM2 recipe's speed relative to |h|.
+# Measured (docs/results.md, 1 seed, full test split): describe 96.9 %, sensitivity 100 %,
+# execute NRMSE 0.99 %, successful 97.5 %, perfect 11.1 %.
 model:
   llm: gemma3-270m
   split: 9
