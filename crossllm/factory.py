@@ -1,23 +1,24 @@
 """Building a method's model: from a config, from a base LLM name, or from a checkpoint.
 
-This module imports every built-in method (through :mod:`crossllm.config`) and the model
-base class; the base class's ``CrossModel.from_pretrained`` calls in here.
+``CrossModel.from_pretrained`` calls in here, so this module imports neither the model base
+class nor a method: the method registry imports the built-in methods on its first lookup.
 """
 from __future__ import annotations
 
 import dataclasses
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .action_io import Normalizers
 from .checkpoint import is_checkpoint, llm_fingerprint, load_trainable_state, read_meta, verify
-from .config import from_dict
 from .errors import CheckpointError
 from .loading import ResolvedLLM, load_llm
 from .method_registry import METHODS, spec_of_model
-from .modeling import CrossModel
-from .schema import ModelConfig
+from .schema import ModelConfig, from_dict
+
+if TYPE_CHECKING:
+    from .modeling import CrossModel
 
 
 def build_model(config: ModelConfig, llm=None, tokenizer=None, resolved: ResolvedLLM | None = None,

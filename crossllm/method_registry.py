@@ -3,7 +3,8 @@
 A method is a folder ``crossllm/methods/<name>/`` whose ``__init__.py`` makes one
 :func:`register_method` call. This module imports nothing of crossllm, so the config
 parser (which picks the config class by ``model.method``) and the model base class can
-both read it without importing any method.
+both read it without importing any method; the built-in methods are imported on the first
+lookup.
 """
 from __future__ import annotations
 
@@ -22,7 +23,8 @@ class MethodSpec:
 
 METHODS: Registry[MethodSpec] = Registry(
     "method", "To add one, write crossllm/methods/<name>/ (a ModelConfig subclass, a CrossModel subclass) "
-              "and call register_method(name, config_cls, model_cls) there (see README, 'Adding a method').")
+              "and call register_method(name, config_cls, model_cls) there (see README, 'Adding a method').",
+    builtins="crossllm.methods")
 
 
 def register_method(name: str, config_cls: type, model_cls: type) -> MethodSpec:

@@ -19,6 +19,7 @@ from torch import Tensor, nn
 from .action import ActionBatch
 from .action_io import Normalizers, make_action_batch
 from .adapters import adapter_for
+from . import factory
 from .checkpoint import save_checkpoint
 from .loading import ResolvedLLM
 from .method_registry import spec_of_model
@@ -78,11 +79,7 @@ class CrossModel(nn.Module):
         """An HF model id, a local HF directory, a ``.gguf`` file, an alias, or a directory
         written by :meth:`save_pretrained` (which rebuilds the whole model). On ``CrossModel``
         ``model.method`` picks the class; on a method's class, that method."""
-        # The factory imports every method, which imports this module: a late import is the one
-        # way for the base class to build its subclasses without importing them with itself.
-        from .factory import from_pretrained
-
-        return from_pretrained(name_or_path, split=split, model_cls=None if cls is CrossModel else cls, **overrides)
+        return factory.from_pretrained(name_or_path, split=split, model_cls=None if cls is CrossModel else cls, **overrides)
 
     def save_pretrained(self, directory: str | Path) -> Path:
         """Write the trainable weights (safetensors) and a JSON config naming the base LLM."""

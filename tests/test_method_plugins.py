@@ -61,3 +61,17 @@ def test_a_method_registered_at_run_time_trains_reloads_and_shows(custom_method,
     assert type(model) is custom_method.GainCMTModel and model.config.gain.init == 0.5
     assert model.action_gain.requires_grad and model.action_gain.item() != 0.5  # it trained
     assert "method cmt-gain, CMT width" in _info(result.final_checkpoint)
+
+
+def test_the_model_module_loads_no_method_until_a_model_is_built(tiny_dir, tmp_path):
+    """``import crossllm.modeling`` imports no method; ``CrossModel.from_pretrained`` on the base
+    class still finds every built-in (the registry imports them on its first lookup)."""
+    import subprocess
+
+    code = ("import sys, crossllm.modeling as m\n"
+            "before = sorted(k for k in sys.modules if k.startswith('crossllm.methods'))\n"
+            f"model = m.CrossModel.from_pretrained({str(tiny_dir('llama'))!r}, split=2, method='cmt-lora')\n"
+            "print(before, type(model).__name__)\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.split()[-2:] == ["[]", "CMTLoRAModel"]

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from crossllm.evaluation.common import EvaluationError
 from crossllm.evaluation.signals_eval import action_metrics, judge_metrics, run_signal
+from crossllm.tasks.signals import SIGNAL_PROMPTS
 
 # The paper's nine patterns (Table 3), written for "push red".
 DEFAULT_PATTERNS: tuple[str, ...] = (
@@ -107,7 +108,6 @@ def evaluate_robustness(model, task, split: str, indices: list[int], patterns: l
     if "execute" not in task.signals:
         raise EvaluationError(f"--robustness needs a task with the 'execute' signal; task {task.name!r} has "
                               f"{', '.join(task.signals)}")
-    from crossllm.tasks.signals import SIGNAL_PROMPTS
 
     replace = task.cfg.data.replace_hyphens
     template = SIGNAL_PROMPTS["execute"]

@@ -30,7 +30,10 @@ import numpy as np
 import torch
 
 from crossllm.evaluation.common import chunks
+from crossllm.evaluation.judge import expected_action
 from crossllm.evaluation.metrics import normalize_text
+from crossllm.evaluation.signals_eval import (length_order, reference_trajectories, stop_kwargs, take_rows,
+                                              task_batch)
 
 
 def partners_where(n: int, ok: Callable[[int, int], bool]) -> list[int]:
@@ -54,7 +57,6 @@ def text_sensitivity(model, task, signal: str, split: str, indices: list[int], b
     ``outputs``: the texts already generated with the samples' own actions (same order as
     ``indices``, same ``max_new_tokens``): then only the swapped pass runs, and only on the
     samples that have a partner."""
-    from crossllm.evaluation.signals_eval import length_order, stop_kwargs, take_rows, task_batch
 
     batch_fn = batch_fn or task_batch
     n = len(indices)
@@ -91,8 +93,6 @@ def text_sensitivity(model, task, signal: str, split: str, indices: list[int], b
 def command_partners(task, samples: Sequence, indices: Sequence[int]) -> tuple[list[int], list]:
     """(partner position per position, the trajectory the partner's command asks for in the
     sample's scene, or None where there is no partner)."""
-    from crossllm.evaluation.judge import expected_action
-    from crossllm.evaluation.signals_eval import reference_trajectories
 
     rows = [samples[i] for i in indices]
     n = len(rows)
@@ -125,7 +125,6 @@ def command_sensitivity(model, task, split: str, indices: list[int], batch_size:
 
     ``predicted``: the execute trajectories already computed with the samples' own commands
     (degrees, same order as ``indices``): then only the swapped pass runs."""
-    from crossllm.evaluation.signals_eval import length_order, take_rows, task_batch
 
     batch_fn = batch_fn or task_batch
     samples = task.samples(split)
