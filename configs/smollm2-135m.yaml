@@ -24,9 +24,9 @@ train:
   max_steps: 600
   batch_size: 16
   lr: 3.0e-4
-  # W learns 10x faster (it must reach |W·x| ~ |h| ~ 176 per token); the action decoder 3x
-  # (execute); the action reader 2x (colour)
-  lr_scale: {cmt.residual: 10.0, action_decoder: 3.0, action_encoder: 2.0, cmt.action_in: 2.0}
+  # W learns 10x faster (it must reach |W·x| ~ |h| ~ 176 per token); the action decoder 10x
+  # (execute: 3x gave 15.8 % perfect trajectories on seed 0, 10x 30.6 %); the action reader 2x (colour)
+  lr_scale: {cmt.residual: 10.0, action_decoder: 10.0, action_encoder: 2.0, cmt.action_in: 2.0}
   loss: mixed
   eval_every: 2
   save_every: 2
