@@ -16,12 +16,12 @@ run:
     signals: {translate: 0.05, describe: 0.6, execute: 0.15, repeat_action: 0.15, repeat_language: 0.05}
   train: {max_steps: 600, batch_size: 16, lr: 3.0e-4, loss: mixed, eval_every: 2, save_every: 2,
           schedule: cosine, warmup_steps: 50, seed: 0,
-          lr_scale: {action_decoder: 3.0, action_encoder: 2.0}}
+          lr_scale: {action_decoder: 10.0, action_encoder: 2.0}}
 # Method-specific knobs, e.g. {cmt-lora: ["train.lr=5.0e-4"]}; the budget (steps, batch,
 # seed, data, task) stays shared and cannot be overridden here. The CMT methods get the
 # recipe's faster W and action reader:
 per_method:
-  cmt: ["train.lr_scale={cmt.residual: 10.0, action_decoder: 3.0, action_encoder: 2.0, cmt.action_in: 2.0}"]
-  cmt-lora: ["train.lr_scale={cmt.residual: 10.0, action_decoder: 3.0, action_encoder: 2.0, cmt.action_in: 2.0}"]
+  cmt: ["train.lr_scale={cmt.residual: 10.0, action_decoder: 10.0, action_encoder: 2.0, cmt.action_in: 2.0}"]
+  cmt-lora: ["train.lr_scale={cmt.residual: 10.0, action_decoder: 10.0, action_encoder: 2.0, cmt.action_in: 2.0}"]
 eval: {split: test, limit: null, batch_size: 32, robustness: true}
 out: runs/compare

@@ -13,7 +13,7 @@ train:
   max_steps: 150
   batch_size: 16
   lr: 3.0e-4
-  lr_scale: {cmt.residual: 10.0, action_decoder: 3.0, action_encoder: 2.0, cmt.action_in: 2.0}
+  lr_scale: {cmt.residual: 10.0, action_decoder: 10.0, action_encoder: 2.0, cmt.action_in: 2.0}
   loss: mixed
   schedule: cosine
   warmup_steps: 20
