@@ -20,7 +20,6 @@ from crossllm.data import DataError, load_dataset, resolve_data_root
 from crossllm.factory import load_checkpoint
 from crossllm.evaluation.checkpoints import find_checkpoints, run_config_of, same_model, training_info
 from crossllm.evaluation.common import EvaluationError, joint_range, parse_split, select_indices
-from crossllm.evaluation.outputs import write_outputs
 from crossllm.evaluation.retention import generate_unsplit_batched, retention_metrics
 from crossllm.evaluation.robustness import evaluate_robustness, load_patterns
 from crossllm.evaluation.sensitivity import command_sensitivity, text_sensitivity
@@ -156,6 +155,11 @@ def load_eval_dataset(run_cfg, data: str | None):
 def evaluate_command(checkpoint, data=None, split="test", signals=None, robustness=False, patterns=None,
                      limit=None, batch_size=32, out=None, progress: bool = True) -> Path:
     """Evaluate a checkpoint (or each checkpoint of a training directory); returns the output directory."""
+    # Not at module level: the outputs module imports matplotlib, whose import writes
+    # ~/.config/matplotlib, and training imports this module without plotting anything (its
+    # sample table imports crossllm.evaluation, whose __init__ imports this module;
+    # tests/test_security.py checks what training writes).
+    from crossllm.evaluation.outputs import write_outputs
 
     t0 = time.time()
     splits = parse_split(split)
