@@ -68,6 +68,9 @@ SIGNAL_PRESETS = {
 }
 
 
+DESCRIBE_ACTIONS = ("hold", "trajectory")
+
+
 @dataclass
 class TaskConfig:
     name: str = "nico"
@@ -78,12 +81,19 @@ class TaskConfig:
     # decoder-only, mixed loss: the translate h-vector MSE also covers the reference translation
     # appended to the prompt, i.e. the positions generation will run the CMT on, not the prompt only
     retention_continuation: bool = True
+    # describe's action-decoder target: "hold" the final pose (PTAE), or "trajectory": the
+    # demonstrated trajectory from the recorded vision, as in repeat action. Describe then also
+    # trains the decoder on whole trajectories, which are otherwise only execute's and repeat
+    # action's steps (docs/recipe.md, "Execute precision")
+    describe_action: str = "hold"
 
     def probabilities(self) -> dict[str, float]:
         probs = dict(self.signals) if self.signals is not None else dict(SIGNAL_PRESETS[self.preset])
         return {k: float(v) for k, v in probs.items() if float(v) > 0}
 
     def validate(self) -> None:
+        _check(self.describe_action in DESCRIBE_ACTIONS,
+               f"task.describe_action must be one of {', '.join(DESCRIBE_ACTIONS)}, got {self.describe_action!r}")
         _check(self.preset in SIGNAL_PRESETS,
                f"task.preset must be one of {', '.join(SIGNAL_PRESETS)}, got {self.preset!r}")
         if self.signals is not None:

@@ -7,6 +7,7 @@ import torch
 
 from crossllm.action_io import Normalizers
 from crossllm.config import load_config
+from crossllm.errors import ConfigError
 from crossllm.data import fit_normalizers, load_clant, make_synthetic
 from crossllm.modeling import CrossModel
 from crossllm.tasks import TASKS
@@ -67,6 +68,17 @@ def test_describe(setup):
         assert t in [d.replace("-", " ") for d in s.descriptions]
     full = lambda j, v: (j, v, np.repeat(v[-1:], len(v), 0), j[-1], np.repeat(j[-1:], len(j), 0))  # noqa: E731
     _check_rows(b, full, norms, samples)
+
+
+def test_describe_can_target_the_whole_trajectory(setup, tiny_dir):
+    """task.describe_action=trajectory: the same language, the decoder as in repeat action."""
+    ds, model, _, norms = setup
+    cfg = load_config(None, [f"model.llm={tiny_dir('t5')}", "task.describe_action=trajectory"])
+    b = TASKS.get("nico")(cfg, ds, model).batch("describe", "train", IDX, torch.Generator().manual_seed(0))
+    assert b.prompts == ["describe:"] * 3 and b.language_loss == "ce"
+    _check_rows(b, lambda j, v: (j, v, v, j[0], j), norms, [ds.train[i] for i in IDX])
+    with pytest.raises(ConfigError, match="task.describe_action must be one of hold, trajectory"):
+        load_config(None, [f"model.llm={tiny_dir('t5')}", "task.describe_action=repeat"])
 
 
 def test_execute(setup):

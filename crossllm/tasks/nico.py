@@ -8,7 +8,9 @@
 | repeat_action   | "repeat action:"                | full sequence         | ""              | full joint sequence      |
 | repeat_language | "repeat language: " + descr.    | first step repeated   | description     | initial joints repeated  |
 
-One of the 4 description variants (synonyms) is drawn per use.
+One of the 4 description variants (synonyms) is drawn per use. With
+``task.describe_action=trajectory`` describe's decoder gets repeat action's vision and target
+(the whole trajectory) instead of the final pose held.
 """
 from __future__ import annotations
 
@@ -50,7 +52,7 @@ class NicoTask(Task):
         if signal not in self.signals:
             raise ValueError(f"unknown signal {signal!r}; valid: {', '.join(self.signals)}")
         samples = [self.samples(split)[i] for i in indices]
-        action, target = signal_action(self.model, signal, samples)
+        action, target = signal_action(self.model, signal, samples, self.cfg.task.describe_action)
         if signal == "translate":
             prompts = [translate_prompt(self.model, self.cfg.task, s.sentence) for s in samples]
             decoder = self.cfg.train.loss == "decoder"

@@ -71,19 +71,21 @@ def rest_action_for(model, samples) -> tuple[ActionBatch, Tensor]:
     return _batch(rest, zeros, zeros, [r[0] for r in rest], rest)
 
 
-def signal_action(model, signal: str, samples) -> tuple[ActionBatch, Tensor]:
-    """The action input, the decoder's vision stream, its first joints and the joint target."""
+def signal_action(model, signal: str, samples, describe_action: str = "hold") -> tuple[ActionBatch, Tensor]:
+    """The action input, the decoder's vision stream, its first joints and the joint target.
+    ``describe_action`` (``task.describe_action``): describe's target, the final pose held
+    ("hold") or the whole trajectory, as repeat action's ("trajectory")."""
     joints, vision = _normalised(model, samples)
     if signal == "translate":
         return rest_action_for(model, samples)
     first_j, first_v = _repeat(joints, 0), _repeat(vision, 0)
+    if signal == "repeat_action" or (signal == "describe" and describe_action == "trajectory"):
+        return _batch(joints, vision, vision, [r[0] for r in joints], joints)
     if signal == "describe":  # sees the whole action; target: the final configuration held
         last_j, last_v = _repeat(joints, -1), _repeat(vision, -1)
         return _batch(joints, vision, last_v, [r[-1] for r in joints], last_j)
     if signal == "execute":  # sees only the first step; target: the whole trajectory
         return _batch(first_j, first_v, vision, [r[0] for r in joints], joints)
-    if signal == "repeat_action":  # sees the whole action; target: the whole trajectory
-        return _batch(joints, vision, vision, [r[0] for r in joints], joints)
     if signal == "repeat_language":  # sees the first step; target: initial joints held
         return _batch(first_j, first_v, first_v, [r[0] for r in joints], first_j)
     raise ValueError(f"unknown signal {signal!r}")
