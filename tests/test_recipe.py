@@ -53,6 +53,24 @@ def test_null_baseline_leaves_the_llm_unchanged_at_rest_and_reads_a_real_action(
     assert (plain(text, plain.rest_action(2), logits=False, joints=False).hidden - low).abs().max() > 1e-3
 
 
+def test_null_baseline_memory_is_each_lengths_rest_input_encoded_on_its_own(tiny_dir):
+    """The baseline rows ride in the batch's encoder call; they equal encoding them alone."""
+    m = _model(tiny_dir, null_baseline=True)
+    act = _real_action(m, 4)
+    act.lengths = torch.tensor([5, 3, 5, 4])
+    act.features[1, 3:] = act.features[3, 4:] = 0  # padding past each length, as batches have it
+    mem = m.action_memory(act)
+    alone = m.cmt.memory(m.action_encoder(act.features, act.lengths), act.mask)
+    lengths = torch.tensor([5, 3, 5, 4])
+    rest = m.rest_action(4, steps=act.features.shape[1], lengths=lengths)
+    null = m.cmt.memory(m.action_encoder(rest.features, rest.lengths), rest.mask)
+    for got, want in ((mem, alone), (mem.baseline, null)):
+        assert torch.equal(got.mask, want.mask)
+        for a, b in zip(got.keys + got.values, want.keys + want.values):
+            torch.testing.assert_close(a, b, atol=1e-6, rtol=0)
+    assert not torch.allclose(mem.keys[0], mem.baseline.keys[0])
+
+
 def test_query_norm_reads_the_next_blocks_input_norm_and_keeps_zero_init_equality(tiny_dir):
     m = CrossModel.from_pretrained(str(tiny_dir("llama"))).eval()
     block = m.adapter.blocks[m.adapter.split]

@@ -16,6 +16,7 @@ import torch
 from torch import Tensor, nn
 
 from ..errors import ConfigError
+from .greedy import eos_ids, greedy_generate, plain_greedy
 from ..registry import Registry
 
 ADAPTERS: Registry[type["SplitAdapter"]] = Registry(
@@ -247,7 +248,14 @@ class DecoderOnlyAdapter(SplitAdapter):
         finally:
             handle.remove()
 
-    def generate(self, input_ids: Tensor, attention_mask: Tensor, **gen_kwargs) -> Tensor:
-        """New ids only (the prompt is cut off)."""
+    def generate(self, input_ids: Tensor, attention_mask: Tensor,
+                 on_rows: Callable[[Tensor, Tensor], None] | None = None, **gen_kwargs) -> Tensor:
+        """New ids only (the prompt is cut off). Plain greedy decoding drops each row from the
+        batch once it has ended (``greedy.py``; ``on_rows`` is told which rows are left);
+        beams, sampling and logits processors are HF's ``generate``."""
+        if plain_greedy(self.llm, gen_kwargs):
+            return greedy_generate(self.llm, input_ids, attention_mask, self.positions(attention_mask),
+                                   gen_kwargs["max_new_tokens"], gen_kwargs["pad_token_id"],
+                                   eos_ids(self.llm, gen_kwargs), on_rows)
         out = self.llm.generate(input_ids=input_ids, attention_mask=attention_mask, **gen_kwargs)
         return out[:, input_ids.shape[1]:]

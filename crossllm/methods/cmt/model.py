@@ -38,6 +38,29 @@ class _PositionTracker:
         return base[:, start:total]
 
 
+class _DecodeState:
+    """The action memory and token positions for each forward pass of decoder-only generation.
+
+    crossllm's greedy loop reports the rows left in the batch and their positions before each
+    pass (``on_rows``); HF's loop (beams) reports nothing, and the positions are tracked.
+    """
+
+    def __init__(self, memory: ActionMemory, prompt_positions: Tensor):
+        self.full = self.memory = memory
+        self.tracker = _PositionTracker(prompt_positions)
+        self.positions: Tensor | None = None
+
+    def __call__(self, rows: Tensor, positions: Tensor) -> None:
+        if len(rows) != self.memory.mask.shape[0]:  # rows only ever leave
+            self.memory = self.full.select(rows)
+        self.positions = positions
+
+    def cmt_inputs(self, hidden: Tensor) -> tuple[Tensor, ActionMemory]:
+        if self.positions is None:
+            return self.tracker(hidden), self.full
+        return self.positions, self.memory
+
+
 class CMTModel(CrossModel):
     def _build_modules(self) -> None:
         a, c = self.config.action, self.config.cmt
@@ -72,13 +95,19 @@ class CMTModel(CrossModel):
         return self.adapter.positions(attention_mask)
 
     def action_memory(self, action: ActionBatch) -> ActionMemory:
-        enc = self.action_encoder(action.features, action.lengths)
-        memory = self.cmt.memory(enc, action.mask)
-        if self.config.cmt.null_baseline:
-            lengths, row = torch.unique(action.lengths, return_inverse=True)  # one row per length
-            rest = self.rest_action(len(lengths), steps=int(action.features.shape[1]), lengths=lengths)
-            null = self.cmt.memory(self.action_encoder(rest.features, rest.lengths), rest.mask)
-            memory.baseline = null.select(row)
+        if not self.config.cmt.null_baseline:
+            return self.cmt.memory(self.action_encoder(action.features, action.lengths), action.mask)
+        # the baseline: the "no action" input of each length in the batch, one row per length,
+        # encoded in the same call as the batch (an LSTM call is a chain of sequential steps
+        # whatever its rows, so a second call would cost as much again)
+        lengths, row = torch.unique(action.lengths, return_inverse=True)
+        rest = self.rest_action(len(lengths), steps=int(action.features.shape[1]), lengths=lengths)
+        b = len(action)
+        both = self.cmt.memory(self.action_encoder(torch.cat([action.features, rest.features]),
+                                                   torch.cat([action.lengths, rest.lengths])),
+                               torch.cat([action.mask, rest.mask]))
+        memory = both.select(torch.arange(b, device=row.device))
+        memory.baseline = both.select(row + b)
         return memory
 
     def forward(self, text: TextBatch, action: ActionBatch, lower: Tensor | None = None,
@@ -130,8 +159,8 @@ class CMTModel(CrossModel):
             hidden, _ = self.cmt(low, self.positions(text.attention_mask), memory, text.attention_mask)
             ids = self.adapter.generate(hidden, text.attention_mask, **kw)
         else:
-            tracker = _PositionTracker(self.positions(text.attention_mask))
-            with self.adapter.inject(lambda hs: self.cmt(hs, tracker(hs), memory)[0]):
-                ids = self.adapter.generate(text.input_ids, text.attention_mask, **kw)
+            state = _DecodeState(memory, self.positions(text.attention_mask))
+            with self.adapter.inject(lambda hs: self.cmt(hs, *state.cmt_inputs(hs))[0]):
+                ids = self.adapter.generate(text.input_ids, text.attention_mask, on_rows=state, **kw)
         self.train(was_training)
         return [s.strip() for s in self.tokenizer.batch_decode(ids, skip_special_tokens=True)]

@@ -1,0 +1,71 @@
+"""crossllm's greedy loop (rows leave the batch once they end) equals HF's generate."""
+from __future__ import annotations
+
+import pytest
+import torch
+
+from crossllm import CrossModel
+from crossllm.adapters.greedy import greedy_generate, plain_greedy
+
+DECODER_ONLY = ("gpt2", "llama", "mistral", "qwen2", "gemma2", "gemma3_text")
+PROMPTS = ["describe: push red", "translate English to German: the robot pushes the cube now",
+           "execute: slide the blue cube to the left", "repeat language: pull"]
+
+
+def _stopping_token(m: CrossModel, tb, steps: int) -> int:
+    """A token that ends some rows early and others late: the one row 0 says at step 2
+    (random tiny models rarely say their EOS, and then every row would run to the limit)."""
+    ids = m.llm.generate(input_ids=tb.input_ids, attention_mask=tb.attention_mask, do_sample=False,
+                         max_new_tokens=steps, pad_token_id=m.tokenizer.pad_token_id,
+                         eos_token_id=len(m.tokenizer) + 7)[:, tb.input_ids.shape[1]:]
+    return int(ids[0, 2])
+
+
+@pytest.mark.parametrize("family", DECODER_ONLY)
+def test_greedy_loop_equals_hf_generate_and_drops_finished_rows(family, tiny_dir):
+    m = CrossModel.from_pretrained(str(tiny_dir(family))).eval()
+    tb = m.tokenize(PROMPTS, left_pad=True)
+    eos = _stopping_token(m, tb, 12)
+    kw = dict(max_new_tokens=12, pad_token_id=m.tokenizer.pad_token_id, eos_token_id=eos)
+    assert plain_greedy(m.llm, kw)
+    with torch.no_grad():
+        want = m.llm.generate(input_ids=tb.input_ids, attention_mask=tb.attention_mask, do_sample=False,
+                              **kw)[:, tb.input_ids.shape[1]:]
+    sizes: list[int] = []
+    got = greedy_generate(m.llm, tb.input_ids, tb.attention_mask, m.adapter.positions(tb.attention_mask),
+                          12, kw["pad_token_id"], [eos], lambda rows, pos: sizes.append(len(rows)))
+    assert torch.equal(got, want), (family, got, want)
+    ended = (want == eos).any(1)
+    assert ended[0] and not ended.all(), want  # the test means something: rows end at different steps
+    assert sizes[0] == len(PROMPTS) and sizes[-1] < len(PROMPTS)  # the batch shrank
+    assert sizes == sorted(sizes, reverse=True)
+
+
+@pytest.mark.parametrize("family,null_baseline", [("gpt2", False), ("llama", True), ("gemma3_text", False)])
+def test_cmt_generation_follows_the_shrinking_batch(family, null_baseline, tiny_dir):
+    """A trained-like CMT (each row its own action) gives the same text through crossllm's
+    loop as through HF's, where the batch never shrinks (any extra argument goes to HF)."""
+    m = CrossModel.from_pretrained(str(tiny_dir(family)), cmt={"null_baseline": null_baseline}).eval()
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        m.cmt.residual.weight.copy_(torch.randn(m.cmt.residual.weight.shape, generator=g) * 0.5)
+    action = m.rest_action(len(PROMPTS))
+    action.features.add_(torch.randn(action.features.shape, generator=g))  # a different action per row
+    tb = m.tokenize(PROMPTS, left_pad=True)
+    eos = _stopping_token(m, tb, 10)
+    ours = m.generate_text(PROMPTS, action, max_new_tokens=10, eos_token_id=eos)
+    hf = m.generate_text(PROMPTS, action, max_new_tokens=10, eos_token_id=eos, use_cache=True)
+    assert ours == hf
+    assert len(set(ours)) > 1, ours
+    rest = m.generate_text(PROMPTS, max_new_tokens=10, eos_token_id=eos)
+    assert rest != ours  # the action does reach the LLM
+
+
+def test_logits_processors_in_the_generation_config_go_to_hf(tiny_dir):
+    m = CrossModel.from_pretrained(str(tiny_dir("llama")))
+    kw = dict(max_new_tokens=4, pad_token_id=0)
+    assert plain_greedy(m.llm, kw)
+    assert not plain_greedy(m.llm, {**kw, "num_beams": 2})
+    assert not plain_greedy(m.llm, {**kw, "min_new_tokens": 2})
+    m.llm.generation_config.repetition_penalty = 1.3
+    assert not plain_greedy(m.llm, kw)
