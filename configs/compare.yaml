@@ -14,6 +14,7 @@ run:
   task:
     name: nico
     signals: {translate: 0.05, describe: 0.6, execute: 0.15, repeat_action: 0.15, repeat_language: 0.05}
+    describe_action: trajectory
   train: {max_steps: 600, batch_size: 16, lr: 3.0e-4, loss: mixed, eval_every: 2, save_every: 2,
           schedule: cosine, warmup_steps: 50, seed: 0,
           lr_scale: {action_decoder: 10.0, action_encoder: 2.0}}

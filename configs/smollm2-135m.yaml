@@ -21,6 +21,9 @@ task:
   # describe is the only signal that needs the colour, so it gets most steps; translate is
   # kept only for the dropout-robustness of the null baseline
   signals: {translate: 0.05, describe: 0.6, execute: 0.15, repeat_action: 0.15, repeat_language: 0.05}
+  # describe steps also train the action decoder on the whole trajectory (repeat action's
+  # target): 90 % of steps instead of 30 % teach it a trajectory (execute perfect 30.6 -> 55.3 %, seed 0)
+  describe_action: trajectory
 train:
   max_steps: 600
   batch_size: 16
