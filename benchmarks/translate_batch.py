@@ -1,0 +1,64 @@
+"""Time one translate batch of ``crossllm eval`` on a checkpoint: the split model's generation.
+
+Takes the batch the evaluation runs first (the test split's ``--batch`` longest prompts,
+chat-templated where the recipe says so) and the evaluation's token budget (longest
+reference + margin, at most 2 × data.max_language_tokens), generates once to warm up, then
+times one ``generate_text`` call. ``--save`` writes the texts, so that two code versions can
+be compared on the same prompts (run the older one with PYTHONPATH set to its checkout):
+
+    python benchmarks/translate_batch.py runs/s0/final --save /tmp/new.json
+    PYTHONPATH=/tmp/old python benchmarks/translate_batch.py runs/s0/final --save /tmp/old.json
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import machine  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("checkpoint")
+    ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--tokens", type=int, default=0, help="0: the evaluation's budget")
+    ap.add_argument("--save", help="write the generated texts here (JSON list)")
+    args = ap.parse_args()
+
+    import torch
+
+    from crossllm.checkpoint import read_meta
+    from crossllm.evaluation.checkpoints import run_config_of
+    from crossllm.evaluation.runner import load_eval_dataset
+    from crossllm.evaluation.signals_eval import length_order, max_new_tokens_for, stop_kwargs
+    from crossllm.factory import load_checkpoint
+    from crossllm.tasks.signals import translate_prompt
+
+    torch.set_grad_enabled(False)
+    cfg = run_config_of(read_meta(args.checkpoint))
+    dataset = load_eval_dataset(cfg, None)
+    model = load_checkpoint(args.checkpoint).eval()
+    samples = dataset.split("test")
+    prompts = [translate_prompt(model, cfg.task, s.sentence) for s in samples]
+    prompts = [prompts[r] for r in length_order(model, prompts)[: args.batch]]
+    tokens = args.tokens or max_new_tokens_for(model, [s.translation for s in samples],
+                                               2 * cfg.data.max_language_tokens)
+    kw = stop_kwargs(model)
+    model.generate_text(prompts[:2], max_new_tokens=2, **kw)  # warm-up
+    t0 = time.perf_counter()
+    texts = model.generate_text(prompts, max_new_tokens=tokens, **kw)
+    seconds = time.perf_counter() - t0
+    lengths = [len(model.tokenizer(t, add_special_tokens=False)["input_ids"]) for t in texts]
+    print(json.dumps({"checkpoint": args.checkpoint, "prompts": len(prompts), "max_new_tokens": tokens,
+                      "seconds": round(seconds, 2), "output_tokens_max": max(lengths),
+                      "output_tokens_mean": round(sum(lengths) / len(lengths), 1), "machine": machine()}))
+    if args.save:
+        Path(args.save).write_text(json.dumps(texts), encoding="utf-8")
+
+
+if __name__ == "__main__":
+    main()
