@@ -16,8 +16,8 @@ import torch
 from torch import Tensor, nn
 
 from ..errors import ConfigError
-from .greedy import eos_ids, greedy_generate, plain_greedy
 from ..registry import Registry
+from .greedy import eos_ids, greedy_generate, plain_greedy
 
 ADAPTERS: Registry[type["SplitAdapter"]] = Registry(
     "model family",
