@@ -1,8 +1,10 @@
 # The full baseline comparison on SmolLM2-135M-Instruct (offline): every method trains
 # the smollm2-135m.yaml budget (600 steps of batch 16, about 9 epochs of CLANT) with its
-# recipe and the same seed, then is evaluated on the whole test split with the 9 robustness
-# patterns. About 30 minutes per method on 2 CPU cores; configs/compare-quick.yaml is the
-# minutes version.
+# recipe and the same seed, then is evaluated on 64 test samples per signal (evenly spaced)
+# with the 9 robustness patterns. On 2 CPU cores the CMT trains in about 20 minutes, early
+# fusion in about 2.5x that (docs/baselines.md); each evaluation takes minutes more (a full
+# 360-sample translate alone takes ~15 min per method). It resumes: run the same command
+# again after a stop. configs/compare-quick.yaml is the minutes version.
 methods: [cmt, lora-early-fusion, cmt-lora]
 run:
   model:
@@ -24,5 +26,5 @@ run:
 per_method:
   cmt: ["train.lr_scale={cmt.residual: 10.0, action_decoder: 10.0, action_encoder: 2.0, cmt.action_in: 2.0}"]
   cmt-lora: ["train.lr_scale={cmt.residual: 10.0, action_decoder: 10.0, action_encoder: 2.0, cmt.action_in: 2.0}"]
-eval: {split: test, limit: null, batch_size: 32, robustness: true}
+eval: {split: test, limit: 64, batch_size: 32, robustness: true}
 out: runs/compare

@@ -7,6 +7,11 @@ not touch the budget. Each method trains with the one Trainer into ``out/<method
 is scored by the evaluation runner (``crossllm eval``'s own code). Outputs: ``table.md``,
 ``results.json`` and ``comparison.png`` in ``out``.
 
+A comparison takes hours on a CPU, so it resumes: each method's scores are kept in
+``out/<method>/compare.json`` with the run and evaluation config they came from, and the same
+command run again reuses them where both still match; a method whose training was cut off
+resumes from its last checkpoint, and one that finished training is only evaluated.
+
 Translate retention compares the CrossModel's translation with the *base* LLM's own; for
 LoRA methods the base output is generated with the adapter disabled (peft's
 ``disable_adapter``), while the CrossModel's output has it active.
@@ -16,6 +21,7 @@ from __future__ import annotations
 import copy
 import gc
 import json
+import os
 import platform
 import time
 from dataclasses import dataclass, field
@@ -129,21 +135,50 @@ def _evaluate(model, ev, base_cache: dict) -> dict:
     return scores
 
 
+def _step_records(metrics: Path) -> list[dict]:
+    """The training-step lines of a run's metrics.jsonl (evaluation and probe lines left out)."""
+    if not metrics.is_file():
+        return []
+    lines = (json.loads(line) for line in metrics.read_text(encoding="utf-8").splitlines() if line.strip())
+    return [r for r in lines if "signal" in r and "time" in r]
+
+
+def training_info(run_dir: Path, steps_per_epoch: float, epochs: float) -> dict:
+    """Cost and final losses of a run, from its metrics.jsonl, so that a run resumed (or reused
+    whole) reports the same as one trained in one go. Each line's ``time`` counts from the
+    start of the process that wrote it; a drop marks a resumption, whose first step took its
+    own ``time``."""
+    records = _step_records(run_dir / "metrics.jsonl")
+    durations, last = [], 0.0
+    for r in records:
+        durations.append(r["time"] - last if r["time"] >= last else r["time"])
+        last = r["time"]
+    train_s = sum(durations)  # the steps, with the evaluations and saves between them
+    ordered = sorted(durations)
+    median = ordered[len(ordered) // 2] if ordered else None
+    return {"steps": records[-1]["step"] if records else 0, "epochs": epochs, "train_time_s": round(train_s, 3),
+            "s_per_epoch": train_s / epochs if epochs else None,
+            # robust to other processes on a shared machine; leaves out one-off cache filling
+            "median_step_s": median, "s_per_epoch_median": None if median is None else median * steps_per_epoch,
+            "resumed": sum(1 for a, b in zip(records, records[1:]) if b["time"] < a["time"]),
+            "final_losses": {r["signal"]: r["loss"] for r in records}}  # the last loss of each signal
+
+
 def _train_one(cfg: CompareConfig, method: str, out: Path, dataset, progress: bool):
     trainer = Trainer(cfg.method_run(method, out / method), dataset=dataset, progress=progress)
-    result = trainer.fit()
-    times = [0.0] + [h["time"] for h in result.history]
-    steps = sorted(b - a for a, b in zip(times, times[1:]))
-    median = steps[len(steps) // 2] if steps else None
-    train_s = times[-1]  # training steps only (no final evaluation or saving)
-    info = {"steps": result.step, "epochs": result.epoch, "train_time_s": train_s,
-            "s_per_epoch": train_s / result.epoch if result.epoch else None,
-            # robust to other processes on a shared machine; leaves out one-off cache filling
-            "median_step_s": median, "s_per_epoch_median": None if median is None else median * trainer.steps_per_epoch,
-            "checkpoint": str(result.final_checkpoint),
-            "final_losses": {s: next(h["loss"] for h in reversed(result.history) if h["signal"] == s)
-                             for s in trainer.signals if any(h["signal"] == s for h in result.history)}}
+    result = trainer.fit(resume=trainer.latest_checkpoint() is not None)  # a finished run only re-saves final
+    info = training_info(out / method, trainer.steps_per_epoch, result.epoch)
+    info["checkpoint"] = str(result.final_checkpoint)
     return trainer.model, info
+
+
+def _saved_result(path: Path, key: dict) -> dict | None:
+    """A method's kept result, if it was computed with this run and evaluation config."""
+    try:
+        saved = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return saved.get("result") if isinstance(saved, dict) and saved.get("key") == key else None
 
 
 def compare_command(config_path: str | Path | None, overrides: list[str] | None = None,
@@ -153,29 +188,46 @@ def compare_command(config_path: str | Path | None, overrides: list[str] | None 
     out = Path(out or cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     dataset = load_eval_dataset(cfg.run, None)  # one data set for every method (train and eval)
-    results, ev, base_cache = {}, None, {}
+    results, ev, base_cache, data_info = {}, None, {}, None
     t0 = time.time()
     for method in cfg.methods:
+        record = out / method / "compare.json"
+        key = json.loads(json.dumps({"run": to_dict(cfg.method_run(method, out / method)), "eval": to_dict(cfg.eval),
+                                     "data": [dataset.name, len(dataset.train), len(dataset.test)]}))
+        saved = _saved_result(record, key)
+        if saved is not None:
+            results[method], data_info = saved["method"], saved["data"]
+            continue
         model, info = _train_one(cfg, method, out, dataset, progress)
         model.eval()
         if ev is None:
             ev = Evaluator(model, dataset, cfg.method_run(method, out / method), parse_split(cfg.eval.split),
                            cfg.eval.signals, cfg.eval.robustness, load_patterns(None), cfg.eval.limit,
                            cfg.eval.batch_size, progress)
+            data_info = ev.data_info()
         t_eval = time.time()
         scores = _evaluate(model, ev, base_cache)
         results[method] = {"parameters": model.parameter_report(), "training": info, "scores": scores,
                            "eval_time_s": round(time.time() - t_eval, 1)}
+        _write_json(record, {"key": key, "result": {"method": results[method], "data": data_info}})
         del model
         gc.collect()
-    summary = {"config": to_dict(cfg), "data": ev.data_info(), "methods": results,
+    summary = {"config": to_dict(cfg), "data": data_info, "methods": results,
                "host": {"torch_threads": torch.get_num_threads(), "machine": platform.machine(),
                         "device": cfg.run.train.device},
-               "wall_time_s": round(time.time() - t0, 1),
+               "wall_time_s": round(time.time() - t0, 1),  # this invocation: a reused method costs ~0
                "notes": ["translate retention: the CrossModel's output (adapter on) vs the base LLM's own "
                          "(adapter off, no CMT / soft prompts), BLEU-2 and exact-match share",
-                         "s/epoch (wall time / epochs): training steps only (no evaluation or saving), with the "
-                         "one-off cost of filling the lower-stack cache; the median-step estimate leaves that out "
+                         "s/epoch (wall time / epochs): the training loop (its periodic loss evaluations and saves "
+                         "included, the final evaluation not), with the one-off cost of filling the lower-stack cache; the median-step estimate leaves that out "
                          "and is robust to other processes sharing the machine"]}
-    (out / "results.json").write_text(json.dumps(summary, indent=2))
+    _write_json(out / "results.json", summary)
     return write_report(summary, out)
+
+
+def _write_json(path: Path, data: dict) -> None:
+    """Written whole or not at all: a comparison cut off mid-write keeps the previous file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(data, indent=2), encoding="utf-8")
+    tmp.replace(path)

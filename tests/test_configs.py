@@ -69,10 +69,10 @@ def test_smollm2_configs_use_the_offline_alias(name):
     assert cfg.train.max_steps and cfg.train.max_steps >= 1
 
 
-@pytest.mark.parametrize("name, steps, batch, limit", [("compare", 600, 16, None), ("compare-quick", 40, 8, 12)])
+@pytest.mark.parametrize("name, steps, batch, limit", [("compare", 600, 16, 64), ("compare-quick", 40, 8, 12)])
 def test_compare_configs_methods_and_budget(name, steps, batch, limit):
     """compare.yaml: every method, the smollm2-135m.yaml budget (600 steps of batch 16), the
-    whole test split with robustness; compare-quick.yaml: 40 steps of batch 8, 12 samples."""
+    64 test samples per signal with robustness; compare-quick.yaml: 40 steps of batch 8, 12 samples."""
     from crossllm.compare import load_compare_config
 
     cfg = load_compare_config(CONFIGS_DIR / f"{name}.yaml")

@@ -301,3 +301,45 @@ def test_compare_command_table_is_recomputed_from_its_predictions(tiny_dir, tmp_
     # the chart: one panel per group of rows (language, NRMSE, retention, parameters, time)
     with Image.open(tmp_path / "cmp" / "comparison.png") as img:
         assert img.format == "PNG" and img.size == (round((3.6 * 5 + 2) * 110), round(4.8 * 110))
+
+
+def test_compare_resumes_reusing_what_is_done(tiny_dir, tmp_path, monkeypatch):
+    """A second run of the same comparison trains and evaluates nothing; with another evaluation
+    config it only evaluates (a finished run is not trained again), and the cost it reports,
+    read from the run's metrics.jsonl, is the first run's."""
+    import crossllm.compare as compare
+    from crossllm.evaluation.runner import Evaluator
+    from crossllm.train import Trainer
+
+    llm = tiny_dir("llama")
+    overrides = [f"run.model.llm={llm}", "run.model.split=2", "run.data.source=synthetic", "run.train.max_steps=3",
+                 "run.train.batch_size=8", "run.train.device=cpu", "run.model.action.hidden=16",
+                 "run.model.cmt.ff=32", "eval.limit=4", "eval.batch_size=4", "eval.signals=[execute]",
+                 "eval.robustness=false", "methods=[cmt]"]
+    out = tmp_path / "cmp"
+    compare.compare_command(None, overrides, out=out, progress=False)
+    first = json.loads((out / "results.json").read_text())["methods"]["cmt"]
+    assert first["training"]["steps"] == 3 and first["training"]["resumed"] == 0
+    lines = (out / "cmt" / "metrics.jsonl").read_text()
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a kept result was recomputed")
+
+    with monkeypatch.context() as m:
+        m.setattr(Trainer, "train_step", refuse)
+        m.setattr(Evaluator, "evaluate", refuse)
+        compare.compare_command(None, overrides, out=out, progress=False)
+    assert json.loads((out / "results.json").read_text())["methods"]["cmt"] == first
+
+    evaluated = []
+    real = Evaluator.evaluate
+    with monkeypatch.context() as m:
+        m.setattr(Trainer, "train_step", refuse)
+        m.setattr(Evaluator, "evaluate", lambda self, model: evaluated.append(1) or real(self, model))
+        compare.compare_command(None, overrides[:-4] + ["eval.limit=2", "eval.signals=[execute]",
+                                                        "eval.robustness=false", "methods=[cmt]"],
+                                out=out, progress=False)
+    again = json.loads((out / "results.json").read_text())["methods"]["cmt"]
+    assert evaluated == [1] and again["scores"]["execute"]["test"]["n"] == 2
+    assert again["training"] == first["training"]
+    assert (out / "cmt" / "metrics.jsonl").read_text() == lines
