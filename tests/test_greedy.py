@@ -1,6 +1,8 @@
 """crossllm's greedy loop (rows leave the batch once they end) equals HF's generate."""
 from __future__ import annotations
 
+import warnings
+
 import pytest
 import torch
 
@@ -32,8 +34,11 @@ def test_greedy_loop_equals_hf_generate_and_drops_finished_rows(family, tiny_dir
         want = m.llm.generate(input_ids=tb.input_ids, attention_mask=tb.attention_mask, do_sample=False,
                               **kw)[:, tb.input_ids.shape[1]:]
     sizes: list[int] = []
-    got = greedy_generate(m.llm, tb.input_ids, tb.attention_mask, m.adapter.positions(tb.attention_mask),
-                          12, kw["pad_token_id"], [eos], lambda rows, pos: sizes.append(len(rows)))
+    with warnings.catch_warnings(record=True) as caught:  # pyproject ignores FutureWarning: look here
+        warnings.simplefilter("always")
+        got = greedy_generate(m.llm, tb.input_ids, tb.attention_mask, m.adapter.positions(tb.attention_mask),
+                              12, kw["pad_token_id"], [eos], lambda rows, pos: sizes.append(len(rows)))
+    assert not [w for w in caught if "deprecated" in str(w.message)], [str(w.message) for w in caught]
     assert torch.equal(got, want), (family, got, want)
     ended = (want == eos).any(1)
     assert ended[0] and not ended.all(), want  # the test means something: rows end at different steps

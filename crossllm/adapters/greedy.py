@@ -70,7 +70,7 @@ def greedy_generate(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, p
     for t in range(max_new_tokens):
         if on_rows is not None:
             on_rows(rows, pos)
-        logits = llm(input_ids=ids, attention_mask=mask, position_ids=pos, past_key_values=cache,
+        logits = llm(input_ids=ids, attention_mask=mask, position_ids=pos, cache=cache,
                      use_cache=True, logits_to_keep=1).logits[:, -1]
         nxt = logits.argmax(-1)
         out[rows, t] = nxt
