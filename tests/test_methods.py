@@ -298,9 +298,11 @@ def test_compare_command_table_is_recomputed_from_its_predictions(tiny_dir, tmp_
     assert rows["of which LoRA"] == ["–"] + [f"{res['methods'][m]['parameters']['lora']['trainable']:,}"
                                                for m in METHOD_NAMES[1:]]
     assert res["methods"]["cmt-lora"]["parameters"]["lora"]["trainable"] > 0
-    # the chart: one panel per group of rows (language, NRMSE, retention, parameters, time)
+    # the chart: one panel per group of rows (language, NRMSE, reading the action: execute's
+    # command following, retention, parameters, time)
+    assert "execute: command following %" in rows
     with Image.open(tmp_path / "cmp" / "comparison.png") as img:
-        assert img.format == "PNG" and img.size == (round((3.6 * 5 + 2) * 110), round(4.8 * 110))
+        assert img.format == "PNG" and img.size == (round((3.6 * 6 + 2) * 110), round(4.8 * 110))
 
 
 def test_compare_resumes_reusing_what_is_done(tiny_dir, tmp_path, monkeypatch):

@@ -38,10 +38,15 @@ def table_rows(summary: dict) -> list[tuple[str, dict[str, float | None], str]]:
             if s(r)["language"]["target"] == "text" else None)
         row(f"{sig}: sentence accuracy %", lambda r: 100 * s(r)["language"]["sentence_accuracy"]
             if s(r)["language"]["target"] == "text" else None)
+        row(f"{sig}: accuracy vs any variant %", lambda r: 100 * s(r)["language"]["sentence_accuracy_any_variant"])
+        row(f"{sig}: action sensitivity %", lambda r: 100 * s(r)["sensitivity"]["action_sensitivity"]
+            if s(r)["language"]["target"] == "text" else None)  # an always-empty text cannot change
+        row(f"{sig}: command following %", lambda r: 100 * s(r)["sensitivity"]["command_following"])
         row(f"{sig}: empty outputs %", lambda r: 100 * s(r)["language"]["empty_share"]
             if s(r)["language"]["target"] == "empty" else None)
         row(f"{sig}: NRMSE %", lambda r: s(r)["action"]["nrmse"], "{:.2f}")
         row(f"{sig}: judged successful %", lambda r: 100 * s(r)["judge"]["successful"])
+        row(f"{sig}: judged perfect %", lambda r: 100 * s(r)["judge"]["perfect"])
     ret = lambda r: r["scores"]["translate_retention"][split]["crossmodel_vs_unsplit"]  # noqa: E731
     row("translate retention: BLEU-2 vs base LLM", lambda r: ret(r)["bleu2"]["sentence_mean"])
     row("translate retention: identical to base LLM %", lambda r: 100 * ret(r)["exact_match"])

@@ -185,6 +185,8 @@ def plot_comparison(rows, methods: list[str], path: Path) -> Path:
                                                                    or "empty outputs" in r[0])
                                               and "retention" not in r[0]],
               "action NRMSE % (lower is better)": [r for r in rows if "NRMSE" in r[0]],
+              "reads the action (higher is better)": [r for r in rows if "sensitivity" in r[0]
+                                                      or "judged perfect" in r[0] or "command following" in r[0]],
               "translate retention (higher is better)": [r for r in rows if "retention" in r[0]],
               "trainable parameters (millions)": [_scaled(r, 1e-6) for r in rows
                                                   if r[0] in ("trainable parameters", "  of which LoRA")],
