@@ -219,8 +219,9 @@ def compare_command(config_path: str | Path | None, overrides: list[str] | None 
                "notes": ["translate retention: the CrossModel's output (adapter on) vs the base LLM's own "
                          "(adapter off, no CMT / soft prompts), BLEU-2 and exact-match share",
                          "s/epoch (wall time / epochs): the training loop (its periodic loss evaluations and saves "
-                         "included, the final evaluation not), with the one-off cost of filling the lower-stack cache; the median-step estimate leaves that out "
-                         "and is robust to other processes sharing the machine"]}
+                         "included, the final evaluation not), with the one-off cost of filling the lower-stack "
+                         "cache; the median-step estimate leaves that out and is robust to other processes "
+                         "sharing the machine"]}
     _write_json(out / "results.json", summary)
     return write_report(summary, out)
 
