@@ -21,7 +21,6 @@ from __future__ import annotations
 import copy
 import gc
 import json
-import os
 import platform
 import time
 from dataclasses import dataclass, field
@@ -33,7 +32,7 @@ import yaml
 
 from .config import RunConfig, apply_overrides, from_dict, to_dict
 from .errors import ConfigError
-from .evaluation.common import parse_split
+from .evaluation.common import parse_split, write_json
 from .evaluation.compare_report import write_report
 from .evaluation.retention import generate_unsplit_batched, retention_metrics
 from .evaluation.robustness import load_patterns
@@ -209,7 +208,7 @@ def compare_command(config_path: str | Path | None, overrides: list[str] | None 
         scores = _evaluate(model, ev, base_cache)
         results[method] = {"parameters": model.parameter_report(), "training": info, "scores": scores,
                            "eval_time_s": round(time.time() - t_eval, 1)}
-        _write_json(record, {"key": key, "result": {"method": results[method], "data": data_info}})
+        write_json(record, {"key": key, "result": {"method": results[method], "data": data_info}})
         del model
         gc.collect()
     summary = {"config": to_dict(cfg), "data": data_info, "methods": results,
@@ -222,13 +221,6 @@ def compare_command(config_path: str | Path | None, overrides: list[str] | None 
                          "included, the final evaluation not), with the one-off cost of filling the lower-stack "
                          "cache; the median-step estimate leaves that out and is robust to other processes "
                          "sharing the machine"]}
-    _write_json(out / "results.json", summary)
+    write_json(out / "results.json", summary)
     return write_report(summary, out)
 
-
-def _write_json(path: Path, data: dict) -> None:
-    """Written whole or not at all: a comparison cut off mid-write keeps the previous file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2), encoding="utf-8")
-    tmp.replace(path)

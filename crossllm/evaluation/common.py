@@ -1,7 +1,11 @@
-"""Small pieces every evaluation module shares: the error type, sample selection, batching."""
+"""Small pieces every evaluation module shares: the error type, sample selection, batching,
+whole-file JSON writes."""
 from __future__ import annotations
 
+import json
+import os
 from collections.abc import Iterator, Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -62,3 +66,11 @@ def pad_trajectories(rows: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray
         out[i, :len(r)] = r
         mask[i, :len(r)] = True
     return out, mask
+
+
+def write_json(path: Path, data, indent: int | None = 2) -> None:
+    """Written whole or not at all: a run cut off mid-write leaves the previous file (or none)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(data, indent=indent), encoding="utf-8")
+    tmp.replace(path)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -18,7 +17,7 @@ from tqdm.auto import tqdm
 
 from crossllm.checkpoint import llm_fingerprint
 from crossllm.data.fetch import default_cache_dir
-from crossllm.evaluation.common import chunks
+from crossllm.evaluation.common import chunks, write_json
 from crossllm.evaluation.metrics import bleu2, exact_match
 from crossllm.evaluation.signals_eval import length_order, stop_kwargs
 
@@ -66,10 +65,7 @@ def generate_unsplit_batched(model, prompts: Sequence[str], max_new_tokens: int,
     out = _generate_unsplit_batched(model, prompts, max_new_tokens, batch_size, progress, desc)
     if cache is not None:
         try:
-            cache.parent.mkdir(parents=True, exist_ok=True)
-            tmp = cache.with_suffix(f".tmp-{os.getpid()}")
-            tmp.write_text(json.dumps(out), encoding="utf-8")
-            tmp.replace(cache)
+            write_json(cache, out, indent=None)
         except OSError:
             pass  # a read-only cache only costs time
     return out
