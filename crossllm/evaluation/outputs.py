@@ -5,6 +5,7 @@ import json
 import time
 from pathlib import Path
 
+from crossllm.evaluation.common import write_json
 from crossllm.evaluation.plots import plot_curves, plot_progress, plot_robustness, plot_trajectories
 from crossllm.evaluation.report import render_report
 from crossllm.evaluation.signals_eval import SignalRun
@@ -47,7 +48,7 @@ def write_outputs(out: Path, metrics: dict, runs: dict[tuple[str, str], SignalRu
     files += ["metrics.json", "report.md"]
     ev["wall_time_s"] = round(time.time() - t0, 3)
     metrics["files"] = files
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    write_json(out / "metrics.json", metrics)  # whole or not at all: seed tables and compare read it
     examples = {key: list(zip(r.prompts, r.outputs, r.references))[:REPORT_EXAMPLES]
                 for key, r in runs.items() if r.outputs is not None}
     (out / "report.md").write_text(render_report(metrics, files, examples))
