@@ -41,7 +41,7 @@ def test_labelled_logits_give_the_full_path_loss_and_gradients(tiny_dir, family)
         assert torch.allclose(ga, gb, atol=1e-6) and ga.abs().sum() > 0
 
 
-@pytest.mark.parametrize("family", ["llama", "t5"])
+@pytest.mark.parametrize("family", ["llama", "t5", "gemma3_text"])
 def test_null_baseline_leaves_the_llm_unchanged_at_rest_and_reads_a_real_action(tiny_dir, family):
     m = _model(tiny_dir, family, null_baseline=True)  # random W: without the baseline it would act
     text = m.tokenize(["translate English to German: The house is small.", "push red"])
@@ -67,7 +67,9 @@ def test_null_baseline_memory_is_each_lengths_rest_input_encoded_on_its_own(tiny
     for got, want in ((mem, alone), (mem.baseline, null)):
         assert torch.equal(got.mask, want.mask)
         for a, b in zip(got.keys + got.values, want.keys + want.values):
-            torch.testing.assert_close(a, b, atol=1e-6, rtol=0)
+            # the same rows in a batch of another size go through other GEMM blockings: a few
+            # fp32 ulps apart (1.2e-6 seen on one CPU), where one wrong length moved them by 2.3 (checked by hand)
+            torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
     assert not torch.allclose(mem.keys[0], mem.baseline.keys[0])
 
 
