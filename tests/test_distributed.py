@@ -29,7 +29,8 @@ REPO = Path(__file__).resolve().parents[1]
 # of the prompts). Measured (this test, -s prints it): losses differ by ~1e-6, weights by
 # 5.0e-5 after 8 steps, the gradient norms by 2.2e-7 (relative). Adam moves every weight by up
 # to ~lr (3e-3) a step whatever the gradient's size, so rounding noise in a near-zero gradient
-# component shows up as a fraction of lr in the weights: hence WEIGHT_TOL, just above 5.0e-5.
+# component shows up as a fraction of lr in the weights. Another CPU of this machine kind gave
+# 1.3e-4 (one element of a 32-element tensor, 2026-12-17): WEIGHT_TOL is a tenth of one step's lr.
 #
 # Weights alone cannot catch a sum-instead-of-mean gradient bug: measured with the DDP loss
 # multiplied by the world size, the weights differ by only 3.8e-5 (every step's norm, 3-4, is
@@ -38,7 +39,7 @@ REPO = Path(__file__).resolve().parents[1]
 # under that bug (7.2 vs 3.6 at step 1); GRAD_NORM_TOL, relative, fails it and passes the
 # 2.2e-7 the correct run shows.
 LOSS_TOL = 1e-5
-WEIGHT_TOL = 1e-4
+WEIGHT_TOL = 3e-4
 GRAD_NORM_TOL = 1e-5
 
 WORKER = r'''
