@@ -74,3 +74,31 @@ def test_logits_processors_in_the_generation_config_go_to_hf(tiny_dir):
     assert not plain_greedy(m.llm, {**kw, "min_new_tokens": 2})
     m.llm.generation_config.repetition_penalty = 1.3
     assert not plain_greedy(m.llm, kw)
+
+
+def test_preallocated_cache_layer_equals_hf_dynamic_layer_when_it_grows_and_drops_rows():
+    """The buffer hands out exactly the keys/values HF's concatenating layer would, also past
+    its capacity (it grows) and after rows leave the batch."""
+    from transformers import LlamaConfig
+    from transformers.cache_utils import DynamicLayer
+
+    from crossllm.adapters.greedy import preallocated_cache
+
+    cfg = LlamaConfig(num_hidden_layers=2, hidden_size=16, num_attention_heads=2, intermediate_size=32,
+                      vocab_size=50)
+    cache = preallocated_cache(cfg, capacity=3)
+    assert [type(layer).__name__ for layer in cache.layers] == ["_PreallocatedLayer"] * 2
+    layer, plain = cache.layers[0], DynamicLayer()
+    g, batch = torch.Generator().manual_seed(0), 4
+    for step, n in enumerate([2, 1, 1, 3]):  # 2 + 1 fit, then the buffer must grow twice
+        k, v = torch.randn(batch, 2, n, 8, generator=g), torch.randn(batch, 2, n, 8, generator=g)
+        got, want = layer.update(k, v), plain.update(k, v)
+        assert all(torch.equal(a, b) for a, b in zip(got, want)), step
+        assert layer.get_seq_length() == plain.get_seq_length()
+        if step == 1:
+            rows = torch.tensor([0, 2, 3])
+            layer.batch_select_indices(rows)
+            plain.batch_select_indices(rows)
+            batch = len(rows)
+    assert layer.capacity >= 7 and layer.get_seq_length() == 7
+    assert torch.equal(layer.keys, plain.keys) and torch.equal(layer.values, plain.values)

@@ -10,9 +10,15 @@ The result equals HF's greedy output token for token (tests/test_greedy.py, per 
 the same model call with the same cache, positions and mask, argmax, EOS then padding. It
 is only used where HF would apply no logits processor (``plain_greedy``); anything else
 (beams, sampling, a repetition penalty in the model's generation config) goes to HF.
+
+The KV cache is HF's ``DynamicCache`` with each full-attention layer in a buffer sized for
+the whole generation (``_PreallocatedLayer``): HF's layer appends a token by ``torch.cat``,
+which allocates and copies the whole cache at every step (O(T²) memory traffic; a third of
+a SmolLM2 translate batch's time on CPU, docs/benchmarks.md).
 """
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import torch
@@ -25,6 +31,59 @@ NEUTRAL = {"repetition_penalty": 1.0, "no_repeat_ngram_size": 0, "bad_words_ids"
            "min_new_tokens": None, "forced_bos_token_id": None, "forced_eos_token_id": None,
            "suppress_tokens": None, "begin_suppress_tokens": None, "sequence_bias": None,
            "encoder_repetition_penalty": 1.0, "exponential_decay_length_penalty": None}
+
+
+@functools.cache
+def _preallocated_layer_class():
+    from transformers.cache_utils import DynamicLayer
+
+    class _PreallocatedLayer(DynamicLayer):
+        """A ``DynamicLayer`` (same keys/values, same results) that writes each new token into
+        a buffer of ``capacity`` positions and hands out views of its filled part."""
+
+        def __init__(self, capacity: int):
+            super().__init__()
+            self.capacity, self.length = capacity, 0
+
+        def lazy_initialization(self, key_states: Tensor, value_states: Tensor) -> None:
+            self.device = key_states.device
+            b, h, _, d = key_states.shape
+            self.key_buffer = key_states.new_empty(b, h, self.capacity, d)
+            self.value_buffer = value_states.new_empty(b, h, self.capacity, value_states.shape[-1])
+            self.is_initialized = True
+
+        def update(self, key_states: Tensor, value_states: Tensor, *args, **kwargs) -> tuple[Tensor, Tensor]:
+            if not self.is_initialized:
+                self.lazy_initialization(key_states, value_states)
+            end = self.length + key_states.shape[-2]
+            if end > self.capacity:  # only if the caller's capacity was too small: grow by doubling
+                self.capacity = max(end, 2 * self.capacity)
+                grow = lambda buf: torch.cat(  # noqa: E731
+                    [buf, buf.new_empty(*buf.shape[:2], self.capacity - buf.shape[2], buf.shape[3])], 2)
+                self.key_buffer, self.value_buffer = grow(self.key_buffer), grow(self.value_buffer)
+            self.key_buffer[:, :, self.length:end] = key_states
+            self.value_buffer[:, :, self.length:end] = value_states
+            self.length = end
+            self.keys, self.values = self.key_buffer[:, :, :end], self.value_buffer[:, :, :end]
+            return self.keys, self.values
+
+        def batch_select_indices(self, indices: Tensor) -> None:
+            if self.is_initialized:
+                self.key_buffer, self.value_buffer = self.key_buffer[indices], self.value_buffer[indices]
+                self.keys, self.values = self.key_buffer[:, :, :self.length], self.value_buffer[:, :, :self.length]
+
+    return DynamicLayer, _PreallocatedLayer
+
+
+def preallocated_cache(config, capacity: int):
+    """HF's ``DynamicCache`` for ``config`` whose plain (full-attention) layers hold ``capacity``
+    positions without reallocating; sliding-window and other layer kinds stay HF's."""
+    from transformers import DynamicCache
+
+    plain, preallocated = _preallocated_layer_class()
+    cache = DynamicCache(config=config)
+    cache.layers = [preallocated(capacity) if type(layer) is plain else layer for layer in cache.layers]
+    return cache
 
 
 def eos_ids(llm: nn.Module, gen_kwargs: dict) -> list[int]:
@@ -58,13 +117,11 @@ def greedy_generate(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, p
     ``on_rows(rows, positions)`` is called before every forward pass with the indices (into
     the original batch) of the rows in it and their position ids, so that whatever a hook
     injects per row (the CMT's action memory) can follow the shrinking batch."""
-    from transformers import DynamicCache
-
     batch = input_ids.shape[0]
     out = input_ids.new_full((batch, max_new_tokens), pad_token_id)
     rows = torch.arange(batch, device=input_ids.device)
     eos = torch.tensor(eos_token_ids, dtype=input_ids.dtype, device=input_ids.device)
-    cache = DynamicCache(config=llm.config)
+    cache = preallocated_cache(llm.config, input_ids.shape[1] + max_new_tokens)
     ids, mask, pos = input_ids, attention_mask, positions
     steps = 0
     for t in range(max_new_tokens):
