@@ -1,8 +1,10 @@
 """Mean and spread over seeds of the figures issue #10 targets, from ``crossllm eval`` outputs.
 
     python benchmarks/seed_table.py runs/s0/eval-final/metrics.json runs/s1/... runs/s2/...
+    python benchmarks/seed_table.py runs/s0/eval/metrics.json,runs/s0/eval-translate/metrics.json ...
 
-Prints a Markdown table: one row per figure, the per-seed values, mean and (max - min).
+One argument per seed; comma-joined files of one seed (separate ``crossllm eval`` runs, e.g.
+translate alone) are merged, later files adding the signals the earlier ones lack. Prints a Markdown table: one row per figure, the per-seed values, mean and (max - min).
 """
 from __future__ import annotations
 
@@ -45,8 +47,17 @@ ROWS = [
 ]
 
 
+def _merged(files: list[str]) -> dict:
+    out: dict = {}
+    for f in files:
+        for key, value in json.loads(open(f).read()).items():
+            if out.get(key) is None:
+                out[key] = value
+    return out
+
+
 def main(paths: list[str]) -> None:
-    metrics = [json.loads(open(p).read()) for p in paths]
+    metrics = [_merged(p.split(",")) for p in paths]
     print("| figure | " + " | ".join(f"seed {i}" for i in range(len(paths))) + " | mean | spread |")
     print("|---|" + "---:|" * (len(paths) + 2))
     for name, fn in ROWS:

@@ -8,10 +8,15 @@ be compared on the same prompts (run the older one with PYTHONPATH set to its ch
 
     python benchmarks/translate_batch.py runs/s0/final --save /tmp/new.json
     PYTHONPATH=/tmp/old python benchmarks/translate_batch.py runs/s0/final --save /tmp/old.json
+
+``--cache both --repeats 2`` times the greedy loop's preallocated KV cache against HF's
+``DynamicCache`` (which appends by ``torch.cat``) in one process, alternating, and checks
+that the texts are equal.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -21,12 +26,31 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine  # noqa: E402
 
 
+@contextlib.contextmanager
+def _kv_cache(kind: str):
+    """Run crossllm's greedy loop on HF's concatenating DynamicCache (``dynamic``) or its own."""
+    import crossllm.adapters.greedy as greedy
+
+    own = greedy.preallocated_cache
+    if kind == "dynamic":
+        from transformers import DynamicCache
+        greedy.preallocated_cache = lambda config, capacity: DynamicCache(config=config)
+    try:
+        yield
+    finally:
+        greedy.preallocated_cache = own
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("checkpoint")
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--tokens", type=int, default=0, help="0: the evaluation's budget")
     ap.add_argument("--save", help="write the generated texts here (JSON list)")
+    ap.add_argument("--cache", choices=["preallocated", "dynamic", "both"], default="preallocated",
+                    help="the KV cache of crossllm's greedy loop: its own, HF's DynamicCache, or both in turn")
+    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--json", help="also write the result here")
     args = ap.parse_args()
 
     import torch
@@ -49,13 +73,24 @@ def main() -> None:
                                                2 * cfg.data.max_language_tokens)
     kw = stop_kwargs(model)
     model.generate_text(prompts[:2], max_new_tokens=2, **kw)  # warm-up
-    t0 = time.perf_counter()
-    texts = model.generate_text(prompts, max_new_tokens=tokens, **kw)
-    seconds = time.perf_counter() - t0
+    seconds, outputs = {}, {}
+    kinds = ["dynamic", "preallocated"] if args.cache == "both" else [args.cache]
+    for _ in range(args.repeats):
+        for kind in kinds:
+            with _kv_cache(kind):
+                t0 = time.perf_counter()
+                outputs[kind] = model.generate_text(prompts, max_new_tokens=tokens, **kw)
+                seconds.setdefault(kind, []).append(round(time.perf_counter() - t0, 2))
+    texts = outputs[kinds[-1]]
     lengths = [len(model.tokenizer(t, add_special_tokens=False)["input_ids"]) for t in texts]
-    print(json.dumps({"checkpoint": args.checkpoint, "prompts": len(prompts), "max_new_tokens": tokens,
-                      "seconds": round(seconds, 2), "output_tokens_max": max(lengths),
-                      "output_tokens_mean": round(sum(lengths) / len(lengths), 1), "machine": machine()}))
+    result = {"checkpoint": args.checkpoint, "prompts": len(prompts), "max_new_tokens": tokens,
+              "seconds": seconds if args.cache == "both" else seconds[kinds[0]][0],
+              "texts_equal": len({json.dumps(o) for o in outputs.values()}) == 1,
+              "output_tokens_max": max(lengths), "output_tokens_mean": round(sum(lengths) / len(lengths), 1),
+              "machine": machine()}
+    print(json.dumps(result))
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=1), encoding="utf-8")
     if args.save:
         Path(args.save).write_text(json.dumps(texts), encoding="utf-8")
 
