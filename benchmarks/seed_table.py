@@ -4,7 +4,8 @@
     python benchmarks/seed_table.py runs/s0/eval/metrics.json,runs/s0/eval-translate/metrics.json ...
 
 One argument per seed; comma-joined files of one seed (separate ``crossllm eval`` runs, e.g.
-translate alone) are merged, later files adding the signals the earlier ones lack. Prints a Markdown table: one row per figure, the per-seed values, mean and (max - min).
+translate alone) are merged, later files adding the signals the earlier ones lack.
+Prints a Markdown table: one row per figure, the per-seed values, mean and (max - min).
 """
 from __future__ import annotations
 

@@ -13,7 +13,7 @@ is only used where HF would apply no logits processor (``plain_greedy``); anythi
 
 The KV cache is HF's ``DynamicCache`` with each full-attention layer in a buffer sized for
 the whole generation (``_PreallocatedLayer``): HF's layer appends a token by ``torch.cat``,
-which allocates and copies the whole cache at every step (O(T²) memory traffic; a third of
+which allocates and copies the whole cache at every step (O(T²) memory traffic; 12–18 % of
 a SmolLM2 translate batch's time on CPU, docs/benchmarks.md).
 """
 from __future__ import annotations
@@ -39,38 +39,41 @@ def _preallocated_layer_class():
 
     class _PreallocatedLayer(DynamicLayer):
         """A ``DynamicLayer`` (same keys/values, same results) that writes each new token into
-        a buffer of ``capacity`` positions and hands out views of its filled part."""
+        a buffer of ``capacity`` positions and hands out views of its filled part. The filled
+        length is that of ``self.keys``, so HF's ``crop`` and ``reset`` keep working."""
 
         def __init__(self, capacity: int):
             super().__init__()
-            self.capacity, self.length = capacity, 0
+            self.capacity = capacity
 
         def lazy_initialization(self, key_states: Tensor, value_states: Tensor) -> None:
             self.device = key_states.device
             b, h, _, d = key_states.shape
             self.key_buffer = key_states.new_empty(b, h, self.capacity, d)
             self.value_buffer = value_states.new_empty(b, h, self.capacity, value_states.shape[-1])
+            self.keys, self.values = self.key_buffer[:, :, :0], self.value_buffer[:, :, :0]
             self.is_initialized = True
 
         def update(self, key_states: Tensor, value_states: Tensor, *args, **kwargs) -> tuple[Tensor, Tensor]:
             if not self.is_initialized:
                 self.lazy_initialization(key_states, value_states)
-            end = self.length + key_states.shape[-2]
+            start = self.get_seq_length()
+            end = start + key_states.shape[-2]
             if end > self.capacity:  # only if the caller's capacity was too small: grow by doubling
                 self.capacity = max(end, 2 * self.capacity)
                 grow = lambda buf: torch.cat(  # noqa: E731
                     [buf, buf.new_empty(*buf.shape[:2], self.capacity - buf.shape[2], buf.shape[3])], 2)
                 self.key_buffer, self.value_buffer = grow(self.key_buffer), grow(self.value_buffer)
-            self.key_buffer[:, :, self.length:end] = key_states
-            self.value_buffer[:, :, self.length:end] = value_states
-            self.length = end
+            self.key_buffer[:, :, start:end] = key_states
+            self.value_buffer[:, :, start:end] = value_states
             self.keys, self.values = self.key_buffer[:, :, :end], self.value_buffer[:, :, :end]
             return self.keys, self.values
 
         def batch_select_indices(self, indices: Tensor) -> None:
             if self.is_initialized:
+                n = self.get_seq_length()
                 self.key_buffer, self.value_buffer = self.key_buffer[indices], self.value_buffer[indices]
-                self.keys, self.values = self.key_buffer[:, :, :self.length], self.value_buffer[:, :, :self.length]
+                self.keys, self.values = self.key_buffer[:, :, :n], self.value_buffer[:, :, :n]
 
     return DynamicLayer, _PreallocatedLayer
 
