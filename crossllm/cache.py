@@ -77,7 +77,7 @@ class LowerCache:
             pad = self.model.tokenizer.pad_token_id
             ids = torch.tensor([list(r) + [pad] * (width - len(r)) for r in missing], device=self.model.device)
             mask = torch.tensor([[1] * len(r) + [0] * (width - len(r)) for r in missing], device=self.model.device)
-            hidden = self.model.lower(ids, mask)
+            hidden = self.model.lower_by_length(ids, mask)
             for r, h in zip(missing, hidden):
                 self.entries[r] = h[: len(r)].clone()
         out = pad_sequence([self.entries[r] for r in rows], batch_first=True)  # one copy, no per-row loop

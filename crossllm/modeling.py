@@ -27,6 +27,13 @@ from .schema import ModelConfig
 from .text import TextBatch, encode
 
 
+# The frozen lower stack runs on chunks of about this many padded tokens: a batch of CLANT
+# translate prompts padded to its longest row is about half padding, and a few rows of
+# similar length still make matmuls large enough (translate training batch, SmolLM2: 2.9 s
+# as one padded batch, 1.5 s in chunks of 4 rows; docs/benchmarks.md).
+LOWER_CHUNK_TOKENS = 512
+
+
 @dataclass
 class CrossOutput:
     lower: Tensor  # frozen hidden states at the split
@@ -116,6 +123,27 @@ class CrossModel(nn.Module):
     def lower(self, input_ids: Tensor, attention_mask: Tensor) -> Tensor:
         """The frozen stack below the split (no gradients: nothing below it trains)."""
         return self.adapter.lower(input_ids, attention_mask)
+
+    @torch.no_grad()
+    def lower_by_length(self, input_ids: Tensor, attention_mask: Tensor,
+                        max_tokens: int = LOWER_CHUNK_TOKENS) -> Tensor:
+        """:meth:`lower` of a right-padded batch, run on length-sorted chunks of at most
+        ``max_tokens`` padded tokens (at least one row), each cut to its own longest row;
+        zeros at padding. Each row's states are its own (attention never crosses rows)."""
+        lengths = attention_mask.sum(1)
+        order = lengths.argsort(descending=True).tolist()
+        out = None
+        start = 0
+        while start < len(order):
+            n = int(lengths[order[start]])  # the chunk's longest row: rows are sorted
+            rows = order[start:start + max(1, max_tokens // max(n, 1))]
+            start += len(rows)
+            idx = torch.tensor(rows, device=input_ids.device)
+            h = self.lower(input_ids[idx, :n], attention_mask[idx, :n])
+            if out is None:
+                out = h.new_zeros(*input_ids.shape, h.shape[-1])
+            out[idx, :n] = h * attention_mask[idx, :n, None].to(h.dtype)
+        return out
 
     def forward(self, text: TextBatch, action: ActionBatch, lower: Tensor | None = None,
                 logits: bool | str = True, joints: bool = True) -> "CrossOutput":

@@ -58,6 +58,18 @@ def test_cached_states_equal_the_lower_stack_and_need_right_padding(tiny_dir):
         LowerCache(llama)(llama.tokenize(PROMPTS, left_pad=True))
 
 
+@pytest.mark.parametrize("family", ["t5", "llama"])
+def test_lower_in_length_chunks_equals_the_padded_batch(family, tiny_dir):
+    m = CrossModel.from_pretrained(str(tiny_dir(family))).eval()
+    text = m.tokenize(PROMPTS + ["describe: push the red cube to the left, slowly", "repeat action:"])
+    want = m.lower(text.input_ids, text.attention_mask)
+    valid = text.attention_mask.bool()
+    for budget in (1, 8, 10_000):  # one row per chunk, a few rows, the whole batch
+        got = m.lower_by_length(text.input_ids, text.attention_mask, max_tokens=budget)
+        torch.testing.assert_close(got[valid], want[valid], atol=1e-5, rtol=1e-5)
+        assert not got[~valid].any()
+
+
 def test_a_warm_cache_never_runs_the_frozen_stack(tiny_dir, tmp_path, monkeypatch):
     trainer = Trainer(_cfg(tiny_dir("t5"), tmp_path, "task.signals={translate: 1.0}"), progress=False)
     calls = []

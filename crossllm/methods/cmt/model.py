@@ -74,21 +74,6 @@ class CMTModel(CrossModel):
         return f"{super().summary()}, CMT width {self.cmt.width}"
 
     # ------------------------------------------------------------------ pieces
-    @torch.no_grad()
-    def _lower_by_length(self, input_ids: Tensor, attention_mask: Tensor, chunk: int = 16) -> Tensor:
-        """``lower`` of a right-padded batch, run on length-sorted chunks of ``chunk`` rows,
-        each cut to its own longest row: a batch of test sentences padded to its longest
-        is about half padding, which the frozen stack would otherwise run on."""
-        lengths = attention_mask.sum(1)
-        out = None
-        for rows in lengths.argsort(descending=True).split(chunk):
-            n = int(lengths[rows].max())
-            h = self.lower(input_ids[rows, :n], attention_mask[rows, :n])
-            if out is None:
-                out = h.new_zeros(*input_ids.shape, h.shape[-1])
-            out[rows, :n] = h
-        return out
-
     def positions(self, attention_mask: Tensor) -> Tensor:
         if self.is_encoder_decoder:
             return torch.arange(attention_mask.shape[1], device=attention_mask.device).expand_as(attention_mask)
@@ -155,7 +140,7 @@ class CMTModel(CrossModel):
         kw = dict(max_new_tokens=max_new_tokens, num_beams=num_beams, do_sample=False,
                   pad_token_id=self.tokenizer.pad_token_id, **gen_kwargs)
         if self.is_encoder_decoder:
-            low = self._lower_by_length(text.input_ids, text.attention_mask)
+            low = self.lower_by_length(text.input_ids, text.attention_mask)
             hidden, _ = self.cmt(low, self.positions(text.attention_mask), memory, text.attention_mask)
             ids = self.adapter.generate(hidden, text.attention_mask, **kw)
         else:
