@@ -50,6 +50,9 @@ def main() -> None:
     ap.add_argument("--cache", choices=["preallocated", "dynamic", "both"], default="preallocated",
                     help="the KV cache of crossllm's greedy loop: its own, HF's DynamicCache, or both in turn")
     ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--call-size", default="",
+                    help="comma-separated rows per generate call, e.g. 32,96: the --batch prompts are "
+                         "generated in calls of that many rows, each size in turn (the eval's --batch)")
     ap.add_argument("--json", help="also write the result here")
     args = ap.parse_args()
 
@@ -75,16 +78,20 @@ def main() -> None:
     model.generate_text(prompts[:2], max_new_tokens=2, **kw)  # warm-up
     seconds, outputs = {}, {}
     kinds = ["dynamic", "preallocated"] if args.cache == "both" else [args.cache]
+    sizes = [int(c) for c in args.call_size.split(",")] if args.call_size else [len(prompts)]
+    runs = [(kind, size) for kind in kinds for size in sizes]
     for _ in range(args.repeats):
-        for kind in kinds:
+        for kind, size in runs:
+            name = kind if len(sizes) == 1 else f"{kind}/{size}"
             with _kv_cache(kind):
                 t0 = time.perf_counter()
-                outputs[kind] = model.generate_text(prompts, max_new_tokens=tokens, **kw)
-                seconds.setdefault(kind, []).append(round(time.perf_counter() - t0, 2))
-    texts = outputs[kinds[-1]]
+                outputs[name] = [t for i in range(0, len(prompts), size)
+                                 for t in model.generate_text(prompts[i:i + size], max_new_tokens=tokens, **kw)]
+                seconds.setdefault(name, []).append(round(time.perf_counter() - t0, 2))
+    texts = list(outputs.values())[-1]
     lengths = [len(model.tokenizer(t, add_special_tokens=False)["input_ids"]) for t in texts]
     result = {"checkpoint": args.checkpoint, "prompts": len(prompts), "max_new_tokens": tokens,
-              "seconds": seconds if args.cache == "both" else seconds[kinds[0]][0],
+              "seconds": seconds if len(seconds) > 1 or args.repeats > 1 else next(iter(seconds.values()))[0],
               "texts_equal": len({json.dumps(o) for o in outputs.values()}) == 1,
               "output_tokens_max": max(lengths), "output_tokens_mean": round(sum(lengths) / len(lengths), 1),
               "machine": machine()}

@@ -27,6 +27,11 @@ from crossllm.evaluation.signals_eval import SignalRun, make_judge, max_new_toke
 from crossllm.tasks import TASKS  # registers the built-in tasks
 
 SCHEMA_VERSION = 2
+# Rows per generate call. Decoding on CPU is matmul-bound at these sizes (a step of 32 rows
+# costs about a third of one of 96), so larger batches gain little: SmolLM2, 96 translate
+# prompts, 89 s in calls of 32, 76 s in calls of 48, 78 s in one call of 96, equal texts
+# (benchmarks/translate_batch.py --call-size; docs/benchmarks.md).
+EVAL_BATCH = 48
 
 
 @dataclass
@@ -43,7 +48,7 @@ class Evaluator:
 
     def __init__(self, model, dataset, run_cfg, splits: list[str], signals: list[str] | None = None,
                  robustness: bool = False, patterns: list[str] | None = None, limit: int | None = None,
-                 batch_size: int = 32, progress: bool = True):
+                 batch_size: int = EVAL_BATCH, progress: bool = True):
         self.dataset, self.cfg = dataset, run_cfg
         self.task = TASKS.get(run_cfg.task.name)(run_cfg, dataset, model)
         self.signals = _check_signals(signals, self.task)
@@ -129,7 +134,7 @@ def _check_signals(signals, task) -> list[str]:
 
 def evaluate(model, dataset, run_cfg=None, split: str = "test", signals: list[str] | None = None,
              robustness: bool = False, patterns: str | Path | list[str] | None = None, limit: int | None = None,
-             batch_size: int = 32, progress: bool = True) -> dict:
+             batch_size: int = EVAL_BATCH, progress: bool = True) -> dict:
     """Score an in-memory CrossModel: ``{signal: {split: metrics}, "translate_retention": ...,
     "robustness": ...}`` (the per-checkpoint part of metrics.json)."""
     run_cfg = run_cfg or RunConfig(model=model.config)
@@ -153,7 +158,7 @@ def load_eval_dataset(run_cfg, data: str | None):
 
 
 def evaluate_command(checkpoint, data=None, split="test", signals=None, robustness=False, patterns=None,
-                     limit=None, batch_size=32, out=None, progress: bool = True) -> Path:
+                     limit=None, batch_size=EVAL_BATCH, out=None, progress: bool = True) -> Path:
     """Evaluate a checkpoint (or each checkpoint of a training directory); returns the output directory."""
     # Not at module level: the outputs module imports matplotlib, whose import writes
     # ~/.config/matplotlib, and training imports this module without plotting anything (its
