@@ -73,14 +73,15 @@ def evaluate(
     robustness: bool = typer.Option(False, help="Also run the 9 command patterns of the paper's Table 3."),
     patterns: Optional[str] = typer.Option(None, help="Your own robustness pattern file (one pattern a line)."),
     limit: Optional[int] = typer.Option(None, help="Evaluate at most this many samples per split."),
-    batch_size: int = typer.Option(48, help="Generation batch size (rows per generate call; crossllm.evaluation.runner.EVAL_BATCH)."),
+    batch_size: Optional[int] = typer.Option(None, help="Rows per generate call (default: crossllm.evaluation.runner.EVAL_BATCH)."),
     out: Optional[str] = typer.Option(None, help="Where to write metrics.json, report.md and plots."),
 ):
     """Measure a checkpoint as the CrossT5 paper does; writes metrics.json, report.md and PNG plots."""
-    from .evaluation.runner import evaluate_command
+    from .evaluation.runner import EVAL_BATCH, evaluate_command
 
     path = evaluate_command(checkpoint=checkpoint, data=data, split=split, signals=signals, robustness=robustness,
-                            patterns=patterns, limit=limit, batch_size=batch_size, out=out)
+                            patterns=patterns, limit=limit, out=out,
+                            batch_size=EVAL_BATCH if batch_size is None else batch_size)
     typer.echo(f"wrote {path}")
 
 
