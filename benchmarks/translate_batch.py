@@ -11,7 +11,9 @@ be compared on the same prompts (run the older one with PYTHONPATH set to its ch
 
 ``--cache both --repeats 2`` times the greedy loop's preallocated KV cache against HF's
 ``DynamicCache`` (which appends by ``torch.cat``) in one process, alternating, and checks
-that the texts are equal.
+that the texts are equal. ``--unsplit`` times the frozen LLM's own outputs (the retention
+reference, ``generate_unsplit``) through HF's ``generate`` and through crossllm's greedy loop
+instead, and checks that they are equal.
 """
 from __future__ import annotations
 
@@ -24,6 +26,33 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine  # noqa: E402
+
+
+@contextlib.contextmanager
+def _hf_generate():
+    """Send the adapters' plain greedy decoding to HF's ``generate`` instead of crossllm's loop."""
+    import crossllm.adapters.base as base
+
+    own = base.plain_greedy
+    base.plain_greedy = lambda llm, kwargs: False
+    try:
+        yield
+    finally:
+        base.plain_greedy = own
+
+
+def _time_unsplit(model, prompts: list[str], tokens: int, size: int, repeats: int) -> dict:
+    from crossllm.evaluation.retention import generate_unsplit
+
+    seconds, outputs = {}, {}
+    for _ in range(repeats):
+        for name, ctx in (("hf_generate", _hf_generate), ("crossllm_loop", contextlib.nullcontext)):
+            with ctx():
+                t0 = time.perf_counter()
+                outputs[name] = [t for i in range(0, len(prompts), size)
+                                 for t in generate_unsplit(model, prompts[i:i + size], tokens)]
+                seconds.setdefault(name, []).append(round(time.perf_counter() - t0, 2))
+    return {"unsplit_seconds": seconds, "unsplit_texts_equal": outputs["hf_generate"] == outputs["crossllm_loop"]}
 
 
 @contextlib.contextmanager
@@ -53,6 +82,8 @@ def main() -> None:
     ap.add_argument("--call-size", default="",
                     help="comma-separated rows per generate call, e.g. 32,96: the --batch prompts are "
                          "generated in calls of that many rows, each size in turn (the eval's --batch)")
+    ap.add_argument("--unsplit", action="store_true",
+                    help="time the frozen LLM's own outputs: HF's generate vs crossllm's greedy loop")
     ap.add_argument("--json", help="also write the result here")
     args = ap.parse_args()
 
@@ -79,6 +110,13 @@ def main() -> None:
     seconds, outputs = {}, {}
     kinds = ["dynamic", "preallocated"] if args.cache == "both" else [args.cache]
     sizes = [int(c) for c in args.call_size.split(",")] if args.call_size else [len(prompts)]
+    if args.unsplit:
+        result = {"checkpoint": args.checkpoint, "prompts": len(prompts), "max_new_tokens": tokens,
+                  **_time_unsplit(model, prompts, tokens, max(sizes), args.repeats), "machine": machine()}
+        print(json.dumps(result))
+        if args.json:
+            Path(args.json).write_text(json.dumps(result, indent=1), encoding="utf-8")
+        return
     runs = [(kind, size) for kind in kinds for size in sizes]
     for _ in range(args.repeats):
         for kind, size in runs:

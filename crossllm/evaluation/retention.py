@@ -1,9 +1,11 @@
 """Translate retention: does the CrossModel still translate as its frozen LLM did?
 
-The "unsplit" output is the frozen LLM's own ``generate`` on the same tokens, with the split,
+The "unsplit" output is the frozen LLM's own greedy output on the same tokens, with the split,
 the CMT and every hook bypassed (and a LoRA method's adapter disabled). A fresh zero-initialised
 CrossModel reproduces it exactly (tests/test_core.py checks that per family), so any difference
-is what training changed.
+is what training changed. Decoder-only LLMs decode it with crossllm's greedy loop, which equals
+HF's ``generate`` token for token (tests/test_greedy.py) and drops rows that have ended;
+encoder-decoder LLMs with HF's ``generate``.
 """
 from __future__ import annotations
 
@@ -26,12 +28,13 @@ from crossllm.evaluation.signals_eval import length_order, stop_kwargs
 def generate_unsplit(model, prompts: Sequence[str], max_new_tokens: int) -> list[str]:
     """The frozen LLM's greedy output for ``prompts``, tokenised exactly as ``generate_text`` does."""
     text = model.tokenize(list(prompts), left_pad=not model.is_encoder_decoder)
+    kw = dict(max_new_tokens=max_new_tokens, num_beams=1, do_sample=False,
+              pad_token_id=model.tokenizer.pad_token_id, **stop_kwargs(model))
     with model.adapter_disabled():  # LoRA methods: the base LLM is the one with its adapter off
-        ids = model.llm.generate(input_ids=text.input_ids, attention_mask=text.attention_mask,
-                                 max_new_tokens=max_new_tokens, num_beams=1, do_sample=False,
-                                 pad_token_id=model.tokenizer.pad_token_id, **stop_kwargs(model))
-    if not model.is_encoder_decoder:  # decoder-only generate returns prompt + continuation
-        ids = ids[:, text.input_ids.shape[1]:]
+        if model.is_encoder_decoder:
+            ids = model.llm.generate(input_ids=text.input_ids, attention_mask=text.attention_mask, **kw)
+        else:  # no hook is in place: the adapter's loop runs the LLM as it is; new ids only
+            ids = model.adapter.generate(text.input_ids, text.attention_mask, **kw)
     return [s.strip() for s in model.tokenizer.batch_decode(ids, skip_special_tokens=True)]
 
 
