@@ -102,3 +102,24 @@ def test_preallocated_cache_layer_equals_hf_dynamic_layer_when_it_grows_and_drop
             batch = len(rows)
     assert layer.capacity >= 7 and layer.get_seq_length() == 7
     assert torch.equal(layer.keys, plain.keys) and torch.equal(layer.values, plain.values)
+
+
+@pytest.mark.parametrize("family", ["llama", "gemma3_text"])
+def test_the_unsplit_reference_is_hf_generate_of_the_frozen_llm(family, tiny_dir):
+    """Retention's reference goes through crossllm's loop: it must equal HF's ``generate`` of
+    the bare LLM, with the CMT bypassed even where it would change the text."""
+    from crossllm.evaluation.retention import generate_unsplit
+
+    m = CrossModel.from_pretrained(str(tiny_dir(family)), cmt={"null_baseline": False}).eval()
+    with torch.no_grad():
+        m.cmt.residual.weight.copy_(torch.randn(m.cmt.residual.weight.shape,
+                                                generator=torch.Generator().manual_seed(0)) * 0.5)
+    tb = m.tokenize(PROMPTS, left_pad=True)
+    m.llm.generation_config.eos_token_id = _stopping_token(m, tb, 10)  # rows end at different steps
+    with torch.no_grad():
+        ids = m.llm.generate(input_ids=tb.input_ids, attention_mask=tb.attention_mask, do_sample=False,
+                             max_new_tokens=10, pad_token_id=m.tokenizer.pad_token_id)[:, tb.input_ids.shape[1]:]
+    want = [s.strip() for s in m.tokenizer.batch_decode(ids, skip_special_tokens=True)]
+    assert len({len(r) for r in want}) > 1, want
+    assert generate_unsplit(m, PROMPTS, 10) == want
+    assert m.generate_text(PROMPTS, max_new_tokens=10) != want  # the CMT would have changed it
