@@ -10,7 +10,9 @@ after one warm-up step and the median is taken. One more step per signal runs un
 ``torch.utils.flop_counter.FlopCounterMode``; the FLOP floor is those FLOPs at this
 machine's measured fp32 matmul rate, ``ratio`` = median step time / floor and
 ``ratio_best`` = fastest step / floor (on a shared machine the fastest step is the one
-least slowed by other processes). The paper's signal mix (3/4 translate) gives the mix
+least slowed by other processes). The rate is measured before and after the steps and the
+higher reading is used: a low reading (one taken as the data set's loading winds down read
+112 GFLOP/s where the same machine reads 155–174) would make every ratio look better. The paper's signal mix (3/4 translate) gives the mix
 line: sum over signals of p · s/step.
 """
 from __future__ import annotations
@@ -77,20 +79,22 @@ def bench_model(name: str, path: str, dataset, source: str, args, rate: float) -
         rows = []
         for signal in trainer.signals:
             r = time_signal(trainer, signal, args.steps)
-            floor = r["flops"] / rate
-            rows.append({"model": name, "signal": signal, **r, "samples_per_s": args.batch / r["s_per_step"],
-                         "gflop": r["flops"] / 1e9, "floor_s": floor, "ratio": r["s_per_step"] / floor,
-                         "ratio_best": r["s_per_step_min"] / floor})
+            rows.append(with_floor({"model": name, "signal": signal, **r,
+                                    "samples_per_s": args.batch / r["s_per_step"], "gflop": r["flops"] / 1e9}, rate))
             print_table([rows[-1]], COLUMNS)
         mixed = lambda key: sum(mix[r["signal"]] * r[key] for r in rows)  # noqa: E731
         step, flops = mixed("s_per_step"), mixed("flops")
-        rows.append({"model": name, "signal": "paper mix", "s_per_step": step,
-                     "s_per_step_min": mixed("s_per_step_min"), "cpu_s_per_step": mixed("cpu_s_per_step"),
-                     "samples_per_s": args.batch / step,
-                     "gflop": flops / 1e9, "floor_s": flops / rate, "ratio": step * rate / flops,
-                     "ratio_best": mixed("s_per_step_min") * rate / flops})
+        rows.append(with_floor({"model": name, "signal": "paper mix", "s_per_step": step,
+                                "s_per_step_min": mixed("s_per_step_min"), "cpu_s_per_step": mixed("cpu_s_per_step"),
+                                "samples_per_s": args.batch / step, "flops": flops, "gflop": flops / 1e9}, rate))
         return {"model": name, "path": path, "load_s": load_s, "prefill_s": fill_s,
                 "cache_entries": len(trainer.cache.entries) if trainer.cache is not None else 0, "rows": rows}
+
+
+def with_floor(row: dict, rate: float) -> dict:
+    """``row`` with its FLOP floor at ``rate`` and the step times against it."""
+    floor = row["flops"] / rate
+    return {**row, "floor_s": floor, "ratio": row["s_per_step"] / floor, "ratio_best": row["s_per_step_min"] / floor}
 
 
 COLUMNS = ["model", "signal", "s_per_step", "s_per_step_min", "cpu_s_per_step", "samples_per_s", "gflop", "floor_s",
@@ -116,9 +120,15 @@ def main(argv: list[str] | None = None) -> dict:
     results = []
     for name, path in model_dirs(args.models.split(","), dataset, Path(args.work)).items():
         results.append(bench_model(name, path, dataset, source, args, rate))
+    readings = [rate, matmul_rate()]
+    rate = max(readings)
+    print(f"fp32 matmul rate after the steps {readings[1] / 1e9:.1f} GFLOP/s; the floors use {rate / 1e9:.1f}")
+    for m in results:
+        m["rows"] = [with_floor(r, rate) for r in m["rows"]]
     print()
     print_table([r for m in results for r in m["rows"]], COLUMNS)
     report = {"command": " ".join(sys.argv), "machine": machine(), "matmul_flops_per_s": rate,
+              "matmul_flops_per_s_readings": readings,
               "batch": args.batch, "data": source, "models": results, **peak_memory()}
     write_json(args.json, report)
     return report
