@@ -12,8 +12,8 @@ machine's measured fp32 matmul rate, ``ratio`` = median step time / floor and
 ``ratio_best`` = fastest step / floor (on a shared machine the fastest step is the one
 least slowed by other processes). The rate is measured before and after the steps and the
 higher reading is used: a low reading (one taken as the data set's loading winds down read
-112 GFLOP/s where the same machine reads 155–174) would make every ratio look better. The paper's signal mix (3/4 translate) gives the mix
-line: sum over signals of p · s/step.
+112 GFLOP/s where the same machine reads 155–174) would make every ratio look better. The
+paper's signal mix (3/4 translate) gives the mix line: sum over signals of p · s/step.
 """
 from __future__ import annotations
 

@@ -28,6 +28,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine  # noqa: E402
 
 
+def _emit(result: dict, path: str | None) -> None:
+    print(json.dumps(result))
+    if path:
+        Path(path).write_text(json.dumps(result, indent=1), encoding="utf-8")
+
+
 @contextlib.contextmanager
 def _hf_generate():
     """Send the adapters' plain greedy decoding to HF's ``generate`` instead of crossllm's loop."""
@@ -111,11 +117,8 @@ def main() -> None:
     kinds = ["dynamic", "preallocated"] if args.cache == "both" else [args.cache]
     sizes = [int(c) for c in args.call_size.split(",")] if args.call_size else [len(prompts)]
     if args.unsplit:
-        result = {"checkpoint": args.checkpoint, "prompts": len(prompts), "max_new_tokens": tokens,
-                  **_time_unsplit(model, prompts, tokens, max(sizes), args.repeats), "machine": machine()}
-        print(json.dumps(result))
-        if args.json:
-            Path(args.json).write_text(json.dumps(result, indent=1), encoding="utf-8")
+        _emit({"checkpoint": args.checkpoint, "prompts": len(prompts), "max_new_tokens": tokens,
+               **_time_unsplit(model, prompts, tokens, max(sizes), args.repeats), "machine": machine()}, args.json)
         return
     runs = [(kind, size) for kind in kinds for size in sizes]
     for _ in range(args.repeats):
@@ -133,9 +136,7 @@ def main() -> None:
               "texts_equal": len({json.dumps(o) for o in outputs.values()}) == 1,
               "output_tokens_max": max(lengths), "output_tokens_mean": round(sum(lengths) / len(lengths), 1),
               "machine": machine()}
-    print(json.dumps(result))
-    if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=1), encoding="utf-8")
+    _emit(result, args.json)
     if args.save:
         Path(args.save).write_text(json.dumps(texts), encoding="utf-8")
 
