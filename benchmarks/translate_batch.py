@@ -13,7 +13,9 @@ be compared on the same prompts (run the older one with PYTHONPATH set to its ch
 ``DynamicCache`` (which appends by ``torch.cat``) in one process, alternating, and checks
 that the texts are equal. ``--unsplit`` times the frozen LLM's own outputs (the retention
 reference, ``generate_unsplit``) through HF's ``generate`` and through crossllm's greedy loop
-instead, and checks that they are equal.
+instead, and checks that they are equal. ``--refill both`` times calls of ``--call-size`` prompts
+one after another against one call that keeps that many rows in flight and gives each
+finished row's slot to the next prompt (continuous batching), and checks the texts.
 """
 from __future__ import annotations
 
@@ -88,6 +90,9 @@ def main() -> None:
     ap.add_argument("--call-size", default="",
                     help="comma-separated rows per generate call, e.g. 32,96: the --batch prompts are "
                          "generated in calls of that many rows, each size in turn (the eval's --batch)")
+    ap.add_argument("--refill", choices=["off", "both", "only"], default="off",
+                    help="per --call-size: calls of that many prompts one after another (off), one call that "
+                         "keeps that many rows in flight and refills finished rows' slots (only), or both")
     ap.add_argument("--unsplit", action="store_true",
                     help="time the frozen LLM's own outputs: HF's generate vs crossllm's greedy loop")
     ap.add_argument("--json", help="also write the result here")
@@ -120,14 +125,18 @@ def main() -> None:
         _emit({"checkpoint": args.checkpoint, "prompts": len(prompts), "max_new_tokens": tokens,
                **_time_unsplit(model, prompts, tokens, max(sizes), args.repeats), "machine": machine()}, args.json)
         return
-    runs = [(kind, size) for kind in kinds for size in sizes]
+    runs = [(kind, size, refill) for kind in kinds for size in sizes
+            for refill in {"off": (False,), "both": (False, True), "only": (True,)}[args.refill]]
     for _ in range(args.repeats):
-        for kind, size in runs:
-            name = kind if len(sizes) == 1 else f"{kind}/{size}"
+        for kind, size, refill in runs:
+            name = (kind if len(sizes) == 1 else f"{kind}/{size}") + ("/refill" if refill else "")
             with _kv_cache(kind):
                 t0 = time.perf_counter()
-                outputs[name] = [t for i in range(0, len(prompts), size)
-                                 for t in model.generate_text(prompts[i:i + size], max_new_tokens=tokens, **kw)]
+                if refill:
+                    outputs[name] = model.generate_text(prompts, max_new_tokens=tokens, batch_size=size, **kw)
+                else:
+                    outputs[name] = [t for i in range(0, len(prompts), size)
+                                     for t in model.generate_text(prompts[i:i + size], max_new_tokens=tokens, **kw)]
                 seconds.setdefault(name, []).append(round(time.perf_counter() - t0, 2))
     texts = list(outputs.values())[-1]
     lengths = [len(model.tokenizer(t, add_special_tokens=False)["input_ids"]) for t in texts]

@@ -39,6 +39,13 @@ class ActionBatch:
     def __len__(self) -> int:
         return self.features.shape[0]
 
+    def take(self, rows) -> "ActionBatch":
+        """Rows ``rows`` (in that order), cut to the longest of them (the decoder runs that many steps)."""
+        idx = torch.as_tensor(list(rows), dtype=torch.long, device=self.lengths.device)
+        n = int(self.lengths[idx].max())
+        return ActionBatch(self.features[idx, :n], self.lengths[idx], self.decoder_vision[idx, :n],
+                           self.first_joints[idx])
+
 
 # Sequences are encoded in groups of similar length (lengths rounded up to a multiple of
 # LENGTH_BUCKET steps), each padded only to its own longest member: a CLANT batch of 64

@@ -10,7 +10,7 @@ import dataclasses
 from dataclasses import dataclass
 from contextlib import nullcontext
 from pathlib import Path
-from typing import Any, ClassVar, ContextManager, Sequence
+from typing import Any, Callable, ClassVar, ContextManager, Sequence
 
 import numpy as np
 import torch
@@ -174,8 +174,11 @@ class CrossModel(nn.Module):
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
     def generate_text(self, prompts: Sequence[str], actions=None, max_new_tokens: int = 32,
-                      num_beams: int = 1, **gen_kwargs) -> list[str]:
-        """Batched greedy/beam generation; with ``actions=None`` the "at rest" input is used."""
+                      num_beams: int = 1, batch_size: int | None = None,
+                      on_finish: Callable[[int], None] | None = None, **gen_kwargs) -> list[str]:
+        """Batched greedy/beam generation; with ``actions=None`` the "at rest" input is used.
+        ``batch_size``: at most this many prompts per forward pass (default: all at once);
+        ``on_finish(n)`` is told as ``n`` more prompts are done (progress bars)."""
         raise NotImplementedError
 
     @torch.no_grad()
@@ -223,3 +226,21 @@ def count_parameters(groups: dict[str, list]) -> dict[str, dict[str, int]]:
                      "frozen": sum(p.numel() for p in ps if not p.requires_grad)} for name, ps in groups.items()}
     report["total"] = {k: sum(v[k] for v in report.values()) for k in ("trainable", "frozen")}
     return report
+
+
+def generate_in_chunks(generate: Callable[..., list[str]], prompts: Sequence[str], actions, batch_size: int,
+                       on_finish: Callable[[int], None] | None, **kwargs) -> list[str]:
+    """``generate(prompts, actions, **kwargs)`` on consecutive chunks of ``batch_size`` prompts,
+    for the generation paths that cannot refill a finished row's slot (beams, HF's loop)."""
+    prompts = list(prompts)
+    out: list[str] = []
+    for start in range(0, len(prompts), batch_size):
+        rows = range(start, min(len(prompts), start + batch_size))
+        if actions is None or isinstance(actions, ActionBatch):
+            part = actions if actions is None else actions.take(rows)
+        else:
+            part = [actions[r] for r in rows]
+        out += generate([prompts[r] for r in rows], part, **kwargs)
+        if on_finish is not None:
+            on_finish(len(rows))
+    return out

@@ -123,3 +123,54 @@ def test_the_unsplit_reference_is_hf_generate_of_the_frozen_llm(family, tiny_dir
     assert len({len(r) for r in want}) > 1, want
     assert generate_unsplit(m, PROMPTS, 10) == want
     assert m.generate_text(PROMPTS, max_new_tokens=10) != want  # the CMT would have changed it
+
+
+@pytest.mark.parametrize("family", DECODER_ONLY)
+def test_slots_refill_freed_rows_and_give_every_row_its_own_output(family, tiny_dir):
+    """Continuous batching: with fewer slots than prompts, a row that ends hands its slot
+    (and its rows of the KV cache) to the next prompt, and each prompt still gets exactly
+    the tokens it gets in one full batch. Sliding-window families run in groups instead."""
+    from crossllm.adapters.greedy import preallocated_cache, refillable
+
+    m = CrossModel.from_pretrained(str(tiny_dir(family))).eval()
+    prompts = [PROMPTS[i % 4] + " now" * (i // 4) for i in (1, 2, 0, 5, 3, 6, 4, 7)]  # mixed lengths
+    tb = m.tokenize(prompts, left_pad=True)
+    eos = _stopping_token(m, tb, 12)
+    args = (m.llm, tb.input_ids, tb.attention_mask, m.adapter.positions(tb.attention_mask), 12,
+            m.tokenizer.pad_token_id, [eos])
+    want = greedy_generate(*args)
+    passes: list[list[int]] = []
+    ended: list[int] = []
+    got = greedy_generate(*args, on_rows=lambda rows, pos: passes.append(rows.tolist()), slots=3,
+                          on_finish=ended.append)
+    assert torch.equal(got, want), (family, got, want)
+    assert (want == eos).any(1).sum() >= 2, want  # rows end early, so slots do free up
+    assert max(len(p) for p in passes) <= 3 and sum(ended) == len(prompts)
+    if refillable(preallocated_cache(m.llm.config, 1)):
+        mixed = [p for p in passes if len(set(p)) > 1 and max(p) - min(p) >= 3]
+        assert mixed, passes  # a pass held a late prompt beside an early one: a slot was refilled
+    else:
+        assert all(max(p) // 3 == min(p) // 3 for p in passes), passes  # groups of 3, one after another
+
+
+def test_slot_refill_moves_the_cache_both_ways_and_keeps_every_output(tiny_dir, monkeypatch):
+    """Unsorted prompts: a long prompt arrives when the cache is shorter than it (room is made
+    in front), and leading padding no live row reads is dropped (here after 2 positions)."""
+    import crossllm.adapters.greedy as greedy
+
+    moves: list[int] = []
+    layer_class = greedy._preallocated_layer_class()[1]
+    shift = layer_class.shift
+    monkeypatch.setattr(layer_class, "shift", lambda self, k: (moves.append(k), shift(self, k))[1])
+    monkeypatch.setattr(greedy, "TRIM_AT", 2)
+    m = CrossModel.from_pretrained(str(tiny_dir("llama"))).eval()
+    prompts = ["pull", "push red", "the robot pushes the cube now " * 3, "describe", "slide the blue cube " * 4,
+               "go", "repeat language: pull", "left"]
+    tb = m.tokenize(prompts, left_pad=True)
+    eos = _stopping_token(m, tb, 16)
+    args = (m.llm, tb.input_ids, tb.attention_mask, m.adapter.positions(tb.attention_mask), 16,
+            m.tokenizer.pad_token_id, [eos])
+    want = greedy_generate(*args)
+    got = greedy_generate(*args, slots=2)
+    assert torch.equal(got, want), (got, want)
+    assert any(k < 0 for k in moves) and any(k > 0 for k in moves), moves

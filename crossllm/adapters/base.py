@@ -249,13 +249,15 @@ class DecoderOnlyAdapter(SplitAdapter):
             handle.remove()
 
     def generate(self, input_ids: Tensor, attention_mask: Tensor,
-                 on_rows: Callable[[Tensor, Tensor], None] | None = None, **gen_kwargs) -> Tensor:
+                 on_rows: Callable[[Tensor, Tensor], None] | None = None, slots: int | None = None,
+                 on_finish: Callable[[int], None] | None = None, **gen_kwargs) -> Tensor:
         """New ids only (the prompt is cut off). Plain greedy decoding drops each row from the
-        batch once it has ended (``greedy.py``; ``on_rows`` is told which rows are left);
-        beams, sampling and logits processors are HF's ``generate``."""
+        batch once it has ended, or with ``slots`` hands its slot to the next prompt
+        (``greedy.py``; ``on_rows`` is told which rows are in each pass); beams, sampling and
+        logits processors are HF's ``generate``, on the whole batch."""
         if plain_greedy(self.llm, gen_kwargs):
             return greedy_generate(self.llm, input_ids, attention_mask, self.positions(attention_mask),
                                    gen_kwargs["max_new_tokens"], gen_kwargs["pad_token_id"],
-                                   eos_ids(self.llm, gen_kwargs), on_rows)
+                                   eos_ids(self.llm, gen_kwargs), on_rows, slots, on_finish)
         out = self.llm.generate(input_ids=input_ids, attention_mask=attention_mask, **gen_kwargs)
         return out[:, input_ids.shape[1]:]

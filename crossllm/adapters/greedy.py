@@ -4,7 +4,13 @@ HF's ``generate`` keeps every row of a batch in the forward pass until the last 
 the finished ones producing padding. Evaluation batches mix short and long outputs (a chat
 model's translations: 20 to 128 tokens in one batch of 32), so most of the late steps would
 run on rows that are already done. Here each step's finished rows leave the batch, the KV
-cache included (``DynamicCache.batch_select_indices``); the others go on unchanged.
+cache included (``DynamicCache.batch_select_indices``); the others go on unchanged. Given
+more prompts than ``slots``, a finished row's slot goes to the next waiting prompt instead
+(continuous batching): the prompt is prefilled on its own and its keys/values are written
+into the freed rows of the cache, aligned to the end like the left-padded rows already there.
+One call then runs about as many steps as its rows' tokens fill, instead of each call of a
+fixed chunk running as long as its longest row (the 360 translate prompts of CLANT's test
+split: 236 s in chunks of 48, 201 s with 48 slots, equal texts; docs/benchmarks.md).
 
 The result equals HF's greedy output token for token (tests/test_greedy.py, per family):
 the same model call with the same cache, positions and mask, argmax, EOS then padding. It
@@ -69,6 +75,28 @@ def _preallocated_layer_class():
             self.keys, self.values = self.key_buffer[:, :, :end], self.value_buffer[:, :, :end]
             return self.keys, self.values
 
+        def place(self, slots: Tensor, key_states: Tensor, value_states: Tensor) -> None:
+            """Rows ``slots`` take new (prefilled) keys/values, aligned to the end of the filled part."""
+            n, p = self.get_seq_length(), key_states.shape[-2]
+            self.key_buffer[slots, :, n - p:n] = key_states
+            self.value_buffer[slots, :, n - p:n] = value_states
+
+        def shift(self, k: int) -> None:
+            """Drop the first ``k`` positions (``k`` > 0) or put ``-k`` zero positions in front."""
+            n = self.get_seq_length()
+            if k > 0:
+                for buf in (self.key_buffer, self.value_buffer):
+                    buf[:, :, :n - k] = buf[:, :, k:n].clone()
+            elif k < 0:
+                self.capacity -= k
+                moved = []
+                for buf in (self.key_buffer, self.value_buffer):
+                    new = buf.new_zeros(*buf.shape[:2], self.capacity, buf.shape[3])
+                    new[:, :, -k:n - k] = buf[:, :, :n]
+                    moved.append(new)
+                self.key_buffer, self.value_buffer = moved
+            self.keys, self.values = self.key_buffer[:, :, :n - k], self.value_buffer[:, :, :n - k]
+
         def batch_select_indices(self, indices: Tensor) -> None:
             if self.is_initialized:
                 n = self.get_seq_length()
@@ -111,38 +139,157 @@ def _neutral(value, default) -> bool:
         or (default is None and value == 0)
 
 
+# A freed slot is refilled once this share of the slots is free: each refill is one extra
+# forward pass (the new prompts) that reads all of the LLM's weights, like a decoding step.
+REFILL_SHARE = 1 / 8
+# Leading cache positions that are padding for every live row are dropped once there are this
+# many: attention reads every position, padded or not.
+TRIM_AT = 64
+
+
+def refillable(cache) -> bool:
+    """Whether a finished row's slot can take a new prompt mid-generation: every layer is a
+    preallocated full-attention buffer (HF's sliding-window layers keep their own layout)."""
+    _, preallocated = _preallocated_layer_class()
+    return all(type(layer) is preallocated for layer in cache.layers)
+
+
+def _unpad(ids: Tensor, mask: Tensor, pos: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Drop the leading columns that are padding in every row (left-padded prompts)."""
+    lead = int((mask.cumsum(1) == 0).sum(1).min())
+    return ids[:, lead:], mask[:, lead:], pos[:, lead:]
+
+
 @torch.no_grad()
 def greedy_generate(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, positions: Tensor,
                     max_new_tokens: int, pad_token_id: int, eos_token_ids: list[int],
-                    on_rows: Callable[[Tensor, Tensor], None] | None = None) -> Tensor:
+                    on_rows: Callable[[Tensor, Tensor], None] | None = None, slots: int | None = None,
+                    on_finish: Callable[[int], None] | None = None) -> Tensor:
     """(B, ≤ max_new_tokens) new ids, left-padded prompts in, padding after each row's EOS.
+
+    ``slots``: at most this many rows in a forward pass (default: all). A row that ends frees
+    its slot; the next waiting prompt (in the given order) is prefilled and its keys/values
+    are written into the freed rows of the cache (continuous batching), so late steps do not
+    run on a few long rows while short ones wait for the next call. Rows come out in the
+    given order. Where a layer cannot take a new row (sliding-window caches) the prompts run
+    in groups of ``slots`` instead.
 
     ``on_rows(rows, positions)`` is called before every forward pass with the indices (into
     the original batch) of the rows in it and their position ids, so that whatever a hook
-    injects per row (the CMT's action memory) can follow the shrinking batch."""
+    injects per row (the CMT's action memory) can follow the changing batch. ``on_finish(n)``
+    is told each time ``n`` rows have ended (progress bars)."""
     batch = input_ids.shape[0]
-    out = input_ids.new_full((batch, max_new_tokens), pad_token_id)
-    rows = torch.arange(batch, device=input_ids.device)
-    eos = torch.tensor(eos_token_ids, dtype=input_ids.dtype, device=input_ids.device)
-    cache = preallocated_cache(llm.config, input_ids.shape[1] + max_new_tokens)
-    ids, mask, pos = input_ids, attention_mask, positions
-    steps = 0
-    for t in range(max_new_tokens):
-        if on_rows is not None:
-            on_rows(rows, pos)
-        logits = llm(input_ids=ids, attention_mask=mask, position_ids=pos, cache=cache,
-                     use_cache=True, logits_to_keep=1).logits[:, -1]
-        nxt = logits.argmax(-1)
-        out[rows, t] = nxt
-        steps = t + 1
-        alive = ~torch.isin(nxt, eos)
-        if not bool(alive.any()):
-            break
-        if not bool(alive.all()):
-            keep = alive.nonzero()[:, 0]
-            cache.batch_select_indices(keep)
-            rows, nxt, mask, pos = rows[keep], nxt[keep], mask[keep], pos[keep]
-        mask = torch.cat([mask, mask.new_ones(len(rows), 1)], 1)
-        pos = pos[:, -1:] + 1
-        ids = nxt[:, None]
-    return out[:, :steps]
+    slots = batch if slots is None else max(1, min(int(slots), batch))
+    if slots < batch and not refillable(preallocated_cache(llm.config, 1)):
+        outs = []
+        for start in range(0, batch, slots):
+            part = slice(start, start + slots)
+            hook = None if on_rows is None else (lambda rows, pos, s=start: on_rows(rows + s, pos))
+            outs.append(greedy_generate(llm, *_unpad(input_ids[part], attention_mask[part], positions[part]),
+                                        max_new_tokens, pad_token_id, eos_token_ids, hook, None, on_finish))
+        width = max(o.shape[1] for o in outs)
+        return torch.cat([torch.nn.functional.pad(o, (0, width - o.shape[1]), value=pad_token_id) for o in outs])
+    return _SlotDecoder(llm, input_ids, attention_mask, positions, max_new_tokens, pad_token_id, eos_token_ids,
+                        on_rows, on_finish).run(slots)
+
+
+class _SlotDecoder:
+    """The state of one greedy generation: which prompt each slot of the batch holds, the
+    tokens written so far, and the prompts still waiting for a slot."""
+
+    def __init__(self, llm, input_ids, attention_mask, positions, max_new_tokens, pad_token_id, eos_token_ids,
+                 on_rows, on_finish):
+        self.llm, self.ids, self.mask, self.pos = llm, input_ids, attention_mask, positions
+        self.max_new, self.pad, self.on_rows, self.on_finish = max_new_tokens, pad_token_id, on_rows, on_finish
+        device = input_ids.device
+        self.eos = torch.tensor(eos_token_ids, dtype=input_ids.dtype, device=device)
+        self.out = input_ids.new_full((input_ids.shape[0], max_new_tokens), pad_token_id)
+        self.written = torch.zeros(input_ids.shape[0], dtype=torch.long, device=device)
+        self.prompt_len = attention_mask.long().sum(1)
+        self.queue = list(range(input_ids.shape[0]))
+
+    def prefill(self, rows: list[int], cache) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Run the prompts of ``rows`` into ``cache``: their indices, mask, last position, first token."""
+        index = torch.tensor(rows, dtype=torch.long, device=self.ids.device)
+        ids, mask, pos = _unpad(self.ids[index], self.mask[index], self.pos[index])
+        if self.on_rows is not None:
+            self.on_rows(index, pos)
+        logits = self.llm(input_ids=ids, attention_mask=mask, position_ids=pos, cache=cache, use_cache=True,
+                          logits_to_keep=1).logits[:, -1]
+        return index, mask, pos[:, -1:], logits.argmax(-1)
+
+    def record(self, rows: Tensor, tokens: Tensor) -> Tensor:
+        """Write each row's next token; True where the row has ended."""
+        self.out[rows, self.written[rows]] = tokens
+        self.written[rows] += 1
+        ended = torch.isin(tokens, self.eos) | (self.written[rows] >= self.max_new)
+        if self.on_finish is not None and bool(ended.any()):
+            self.on_finish(int(ended.sum()))
+        return ended
+
+    def take(self, n: int) -> list[int]:
+        rows, self.queue = self.queue[:n], self.queue[n:]
+        return rows
+
+    def run(self, slots: int) -> Tensor:
+        first = self.take(slots)
+        width = int(self.prompt_len[first].max())
+        cache = preallocated_cache(self.llm.config, width + self.max_new)
+        can_refill = bool(self.queue) and refillable(cache)
+        rows, mask, pos, nxt = self.prefill(first, cache)
+        live = ~self.record(rows, nxt)
+        refill_at = max(1, int(slots * REFILL_SHARE))
+        while True:
+            free = (~live).nonzero()[:, 0]
+            while can_refill and self.queue and (len(free) >= refill_at or not bool(live.any())):
+                new = self.take(len(free))
+                free = free[:len(new)]
+                n = cache.get_seq_length()
+                need = int(self.prompt_len[new].max())
+                if need > n:  # a prompt longer than every row in the cache: make room in front
+                    for layer in cache.layers:
+                        layer.shift(n - need)
+                    mask = torch.nn.functional.pad(mask, (need - n, 0))
+                    n = need
+                part = preallocated_cache(self.llm.config, need)
+                index, new_mask, new_pos, new_nxt = self.prefill(new, part)
+                for layer, fresh in zip(cache.layers, part.layers):
+                    layer.place(free, fresh.keys, fresh.values)
+                rows[free], pos[free], nxt[free] = index, new_pos, new_nxt
+                mask[free] = torch.nn.functional.pad(new_mask, (n - new_mask.shape[1], 0))
+                live[free] = ~self.record(index, new_nxt)
+                free = (~live).nonzero()[:, 0]
+            if not bool(live.any()):
+                break
+            if not (can_refill and self.queue) and not bool(live.all()):  # nothing waits: drop ended rows
+                keep = live.nonzero()[:, 0]
+                cache.batch_select_indices(keep)
+                rows, nxt, mask, pos, live = rows[keep], nxt[keep], mask[keep], pos[keep], live[keep]
+            if can_refill:
+                mask = self.trim(cache, mask, rows, live)
+            mask[~live] = 1  # an ended row waiting for a new prompt computes on, unseen; never fully masked
+            nxt = torch.where(live, nxt, torch.full_like(nxt, self.pad))
+            mask = torch.cat([mask, mask.new_ones(len(rows), 1)], 1)
+            pos = pos[:, -1:] + 1
+            if self.on_rows is not None:
+                self.on_rows(rows, pos)
+            logits = self.llm(input_ids=nxt[:, None], attention_mask=mask, position_ids=pos, cache=cache,
+                              use_cache=True, logits_to_keep=1).logits[:, -1]
+            nxt = logits.argmax(-1)
+            ended = self.record(rows[live], nxt[live])
+            live[live.clone()] = ~ended
+        return self.out[:, :int(self.written.max())]
+
+    def trim(self, cache, mask: Tensor, rows: Tensor, live: Tensor) -> Tensor:
+        """Drop the cache's leading positions that no live row reads (each row's prompt and
+        tokens sit at the end), keeping room for the longest waiting prompt."""
+        n = cache.get_seq_length()
+        held = self.prompt_len[rows[live]] + self.written[rows[live]] - 1  # positions each row has cached
+        drop = n - int(held.max())
+        if self.queue:
+            drop = min(drop, n - int(self.prompt_len[self.queue].max()))
+        if drop <= 0 or (drop < TRIM_AT and n + 1 <= cache.layers[0].capacity):
+            return mask
+        for layer in cache.layers:
+            layer.shift(drop)
+        return mask[:, drop:]

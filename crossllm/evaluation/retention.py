@@ -11,30 +11,42 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import torch
 from tqdm.auto import tqdm
 
+from crossllm.adapters.greedy import plain_greedy
 from crossllm.checkpoint import llm_fingerprint
 from crossllm.data.fetch import default_cache_dir
-from crossllm.evaluation.common import chunks, write_json
+from crossllm.evaluation.common import write_json
 from crossllm.evaluation.metrics import bleu2, exact_match
 from crossllm.evaluation.signals_eval import length_order, stop_kwargs
+from crossllm.modeling import generate_in_chunks
 
 
 @torch.no_grad()
-def generate_unsplit(model, prompts: Sequence[str], max_new_tokens: int) -> list[str]:
-    """The frozen LLM's greedy output for ``prompts``, tokenised exactly as ``generate_text`` does."""
-    text = model.tokenize(list(prompts), left_pad=not model.is_encoder_decoder)
+def generate_unsplit(model, prompts: Sequence[str], max_new_tokens: int, batch_size: int | None = None,
+                     on_finish: Callable[[int], None] | None = None) -> list[str]:
+    """The frozen LLM's greedy output for ``prompts``, tokenised exactly as ``generate_text`` does
+    (``batch_size`` rows in flight, as there: the same slots, so the same batches)."""
+    prompts = list(prompts)
     kw = dict(max_new_tokens=max_new_tokens, num_beams=1, do_sample=False,
               pad_token_id=model.tokenizer.pad_token_id, **stop_kwargs(model))
+    refill = not model.is_encoder_decoder and plain_greedy(model.llm, kw)
+    if batch_size is not None and batch_size < len(prompts) and not refill:
+        return generate_in_chunks(lambda part, _, **k: generate_unsplit(model, part, max_new_tokens), prompts,
+                                  None, batch_size, on_finish)
+    text = model.tokenize(prompts, left_pad=not model.is_encoder_decoder)
     with model.adapter_disabled():  # LoRA methods: the base LLM is the one with its adapter off
         if model.is_encoder_decoder:
             ids = model.llm.generate(input_ids=text.input_ids, attention_mask=text.attention_mask, **kw)
         else:  # no hook is in place: the adapter's loop runs the LLM as it is; new ids only
-            ids = model.adapter.generate(text.input_ids, text.attention_mask, **kw)
+            ids = model.adapter.generate(text.input_ids, text.attention_mask,
+                                         **({"slots": batch_size, "on_finish": on_finish} if refill else {}), **kw)
+    if on_finish is not None and not refill:
+        on_finish(len(prompts))
     return [s.strip() for s in model.tokenizer.batch_decode(ids, skip_special_tokens=True)]
 
 
@@ -48,7 +60,8 @@ def _cache_file(model, prompts: list[str], max_new_tokens: int) -> Path | None:
     key = json.dumps({"path": str(Path(resolved.path).expanduser().resolve()) if Path(resolved.path).exists()
                       else resolved.path, "gguf": resolved.gguf_file, "revision": model.config.revision,
                       "dtype": model.config.dtype, "llm": llm_fingerprint(model.llm), "prompts": prompts,
-                      "max_new_tokens": max_new_tokens, "version": 1}, sort_keys=True)
+                      # version 2: rows in flight refill freed slots (greedy.py), so the batches differ
+                      "max_new_tokens": max_new_tokens, "version": 2}, sort_keys=True)
     return default_cache_dir() / "unsplit" / f"{hashlib.sha256(key.encode()).hexdigest()[:32]}.json"
 
 
@@ -76,11 +89,12 @@ def generate_unsplit_batched(model, prompts: Sequence[str], max_new_tokens: int,
 
 def _generate_unsplit_batched(model, prompts: list[str], max_new_tokens: int, batch_size: int,
                               progress: bool, desc: str) -> list[str]:
+    order = length_order(model, prompts)
+    with tqdm(total=len(prompts), desc=desc, disable=not progress, leave=False) as bar:
+        texts = generate_unsplit(model, [prompts[r] for r in order], max_new_tokens, batch_size, bar.update)
     out: list[str] = [""] * len(prompts)
-    for rows in tqdm(list(chunks(length_order(model, prompts), batch_size)), desc=desc, disable=not progress,
-                     leave=False):
-        for r, text in zip(rows, generate_unsplit(model, [prompts[r] for r in rows], max_new_tokens)):
-            out[r] = text
+    for r, text in zip(order, texts):
+        out[r] = text
     return out
 
 

@@ -27,10 +27,11 @@ from crossllm.evaluation.signals_eval import SignalRun, make_judge, max_new_toke
 from crossllm.tasks import TASKS  # registers the built-in tasks
 
 SCHEMA_VERSION = 2
-# Rows per generate call. Decoding on CPU is matmul-bound at these sizes (a step of 32 rows
-# costs about a third of one of 96), so larger batches gain little: SmolLM2, 96 translate
-# prompts, 89 s in calls of 32, 76 s in calls of 48, 78 s in one call of 96, equal texts
-# (benchmarks/translate_batch.py --call-size; docs/benchmarks.md).
+# Rows in flight per generate call: a finished row hands its slot to the next prompt
+# (crossllm/adapters/greedy.py). Decoding on CPU reads the weights and the KV cache at every
+# step, so more rows gain little: SmolLM2, the 360 translate prompts of the test split, 236 s
+# in chunks of 48, 201 s with 48 slots, 192 s with 96, 196 s with 144, equal texts
+# (benchmarks/translate_batch.py --refill; docs/benchmarks.md).
 EVAL_BATCH = 48
 
 

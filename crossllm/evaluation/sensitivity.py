@@ -68,23 +68,20 @@ def text_sensitivity(model, task, signal: str, split: str, indices: list[int], b
     prompts = list(own.prompts)
     stop = stop_kwargs(model)
 
-    def generate(rows: list[int], action) -> list[str]:
-        return model.generate_text([prompts[r] for r in rows], actions=take_rows(action, rows),
-                                   max_new_tokens=max_new_tokens, **stop)
+    def generate(rows: list[int], action) -> dict[int, str]:
+        return dict(zip(rows, model.generate_text([prompts[r] for r in rows], actions=take_rows(action, rows),
+                                                  max_new_tokens=max_new_tokens, batch_size=batch_size, **stop)))
 
     if outputs is None:
-        outputs = [""] * n
-        for rows in chunks(length_order(model, prompts), batch_size):
-            for r, text in zip(rows, generate(rows, own.action)):
-                outputs[r] = text
+        own_texts = generate(length_order(model, prompts), own.action)
+        outputs = [own_texts[r] for r in range(n)]
     elif len(outputs) != n:
         raise ValueError(f"outputs has {len(outputs)} texts for {n} samples")
     swapped: dict[int, str] = {}
     if valid:
         # row p of this batch is sample pos[p]'s action, so row p pairs p's prompt with its partner's action
         partner = batch_fn(task, signal, split, [indices[q] for q in pos])
-        for rows in chunks(length_order(model, prompts, valid), batch_size):
-            swapped.update(zip(rows, generate(rows, partner.action)))
+        swapped = generate(length_order(model, prompts, valid), partner.action)
     changed = [normalize_text(outputs[p]) != normalize_text(swapped[p]) for p in valid]
     return {"n": len(valid), "action_sensitivity": float(np.mean(changed)) if valid else None,
             "distinct_outputs": len({normalize_text(o) for o in outputs})}

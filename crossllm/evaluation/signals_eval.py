@@ -82,10 +82,7 @@ def length_order(model, prompts: Sequence[str], rows: Sequence[int] | None = Non
 
 def take_rows(action: ActionBatch, rows: Sequence[int]) -> ActionBatch:
     """Rows of an action batch, cut to the longest of them (the decoder runs that many steps)."""
-    idx = torch.as_tensor(list(rows), dtype=torch.long, device=action.lengths.device)
-    n = int(action.lengths[idx].max())
-    return ActionBatch(action.features[idx, :n], action.lengths[idx], action.decoder_vision[idx, :n],
-                       action.first_joints[idx])
+    return action.take(rows)
 
 
 def _degrees(model, first, target, lengths) -> list[np.ndarray]:
@@ -122,16 +119,20 @@ def run_signal(model, task, signal: str, split: str, indices: list[int], batch_s
     outputs: list[str | None] = [None] * n
     predicted: list[np.ndarray | None] = [None] * n
     stop = stop_kwargs(model)
-    order = list(chunks(length_order(model, prompts), batch_size))
-    for rows in tqdm(order, desc=desc or f"{signal}/{split}", disable=not progress, leave=False):
-        action = take_rows(full.action, rows)
-        batch_prompts = [prompts[r] for r in rows]
-        if language:
-            texts = model.generate_text(batch_prompts, actions=action, max_new_tokens=max_new_tokens, **stop)
-            for r, t in zip(rows, texts):
+    ranked = length_order(model, prompts)
+    with tqdm(total=n * (2 if language else 1), desc=desc or f"{signal}/{split}", disable=not progress,
+              leave=False) as bar:
+        if language:  # one call: finished rows hand their slots to waiting prompts (greedy.py)
+            texts = model.generate_text([prompts[r] for r in ranked], actions=take_rows(full.action, ranked),
+                                        max_new_tokens=max_new_tokens, batch_size=batch_size,
+                                        on_finish=bar.update, **stop)
+            for r, t in zip(ranked, texts):
                 outputs[r] = t
-        for r, t in zip(rows, model.act(batch_prompts, actions=action)):
-            predicted[r] = t.astype(np.float64)
+        for rows in chunks(ranked, batch_size):
+            batch_prompts = [prompts[r] for r in rows]
+            for r, t in zip(rows, model.act(batch_prompts, actions=take_rows(full.action, rows))):
+                predicted[r] = t.astype(np.float64)
+            bar.update(len(rows))
     run.predicted = predicted
     run.target = _degrees(model, full.action.first_joints.cpu().numpy(), full.action_target.cpu().numpy(),
                           full.action.lengths.tolist())

@@ -2,7 +2,7 @@
 stacks, plus the LSTM action encoder/decoder (CrossT5). The LLM itself is untouched."""
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Callable, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -10,7 +10,8 @@ from torch import Tensor
 
 from ...action import ActionBatch, ActionDecoder, ActionEncoder
 from ...cmt import ActionMemory, CrossmodalTransformer
-from ...modeling import CrossModel, CrossOutput
+from ...adapters.greedy import plain_greedy
+from ...modeling import CrossModel, CrossOutput, generate_in_chunks
 from ...text import IGNORE, TextBatch
 
 
@@ -47,12 +48,15 @@ class _DecodeState:
 
     def __init__(self, memory: ActionMemory, prompt_positions: Tensor):
         self.full = self.memory = memory
+        self.rows: Tensor | None = None
         self.tracker = _PositionTracker(prompt_positions)
         self.positions: Tensor | None = None
 
     def __call__(self, rows: Tensor, positions: Tensor) -> None:
-        if len(rows) != self.memory.mask.shape[0]:  # rows only ever leave
-            self.memory = self.full.select(rows)
+        if self.rows is None or not torch.equal(rows, self.rows):  # rows leave, or take new prompts' slots
+            whole = len(rows) == len(self.full.mask) and torch.equal(rows, torch.arange(len(rows), device=rows.device))
+            self.memory = self.full if whole else self.full.select(rows)
+            self.rows = rows
         self.positions = positions
 
     def cmt_inputs(self, hidden: Tensor) -> tuple[Tensor, ActionMemory]:
@@ -128,17 +132,24 @@ class CMTModel(CrossModel):
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
     def generate_text(self, prompts: Sequence[str], actions=None, max_new_tokens: int = 32,
-                      num_beams: int = 1, **gen_kwargs) -> list[str]:
+                      num_beams: int = 1, batch_size: int | None = None,
+                      on_finish: Callable[[int], None] | None = None, **gen_kwargs) -> list[str]:
         """Batched, KV-cached generation. The action encoding and the CMT's keys/values are
-        computed once per call; with ``actions=None`` the "at rest" input is used."""
+        computed once per call; with ``actions=None`` the "at rest" input is used. With
+        ``batch_size``, decoder-only greedy decoding keeps that many rows in flight and gives a
+        finished row's slot to the next prompt; other paths run chunks of ``batch_size``."""
+        prompts = list(prompts)
+        kw = dict(max_new_tokens=max_new_tokens, num_beams=num_beams, do_sample=False,
+                  pad_token_id=self.tokenizer.pad_token_id, **gen_kwargs)
+        refill = not self.is_encoder_decoder and plain_greedy(self.llm, kw)
+        if batch_size is not None and batch_size < len(prompts) and not refill:
+            return generate_in_chunks(self.generate_text, prompts, actions, batch_size, on_finish,
+                                      max_new_tokens=max_new_tokens, num_beams=num_beams, **gen_kwargs)
         was_training = self.training
         self.eval()
-        prompts = list(prompts)
         action = self.rest_action(len(prompts)) if actions is None else self.action_batch(actions)
         memory = self.action_memory(action)
         text = self.tokenize(prompts, left_pad=not self.is_encoder_decoder)
-        kw = dict(max_new_tokens=max_new_tokens, num_beams=num_beams, do_sample=False,
-                  pad_token_id=self.tokenizer.pad_token_id, **gen_kwargs)
         if self.is_encoder_decoder:
             low = self.lower_by_length(text.input_ids, text.attention_mask)
             hidden, _ = self.cmt(low, self.positions(text.attention_mask), memory, text.attention_mask)
@@ -146,6 +157,9 @@ class CMTModel(CrossModel):
         else:
             state = _DecodeState(memory, self.positions(text.attention_mask))
             with self.adapter.inject(lambda hs: self.cmt(hs, *state.cmt_inputs(hs))[0]):
-                ids = self.adapter.generate(text.input_ids, text.attention_mask, on_rows=state, **kw)
+                ids = self.adapter.generate(text.input_ids, text.attention_mask, on_rows=state,
+                                            **({"slots": batch_size, "on_finish": on_finish} if refill else {}), **kw)
+        if on_finish is not None and not refill:
+            on_finish(len(prompts))
         self.train(was_training)
         return [s.strip() for s in self.tokenizer.batch_decode(ids, skip_special_tokens=True)]

@@ -15,13 +15,13 @@ what the frozen LLM computes for the text.
 from __future__ import annotations
 
 from contextlib import contextmanager
-from typing import Iterator, Sequence
+from typing import Callable, Iterator, Sequence
 
 import torch
 from torch import Tensor, nn
 
 from ...action import ActionBatch, ActionDecoder, ActionEncoder
-from ...modeling import CrossModel, CrossOutput
+from ...modeling import CrossModel, CrossOutput, generate_in_chunks
 from ...text import TextBatch
 from ..lora.mixin import LoRAMixin
 
@@ -152,11 +152,16 @@ class EarlyFusionModel(LoRAMixin, CrossModel):
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
     def generate_text(self, prompts: Sequence[str], actions=None, max_new_tokens: int = 32,
-                      num_beams: int = 1, **gen_kwargs) -> list[str]:
-        """Batched, KV-cached generation from the fused embeddings (HF's own loop)."""
+                      num_beams: int = 1, batch_size: int | None = None,
+                      on_finish: Callable[[int], None] | None = None, **gen_kwargs) -> list[str]:
+        """Batched, KV-cached generation from the fused embeddings (HF's own loop), in chunks
+        of ``batch_size`` prompts if given."""
+        prompts = list(prompts)
+        if batch_size is not None and batch_size < len(prompts):
+            return generate_in_chunks(self.generate_text, prompts, actions, batch_size, on_finish,
+                                      max_new_tokens=max_new_tokens, num_beams=num_beams, **gen_kwargs)
         was_training = self.training
         self.eval()
-        prompts = list(prompts)
         action = self.rest_action(len(prompts)) if actions is None else self.action_batch(actions)
         text = self.tokenize(prompts, left_pad=not self.is_encoder_decoder)
         embeds, mask, _, _ = self._fuse(text, self.soft_prompts(action))
@@ -165,4 +170,6 @@ class EarlyFusionModel(LoRAMixin, CrossModel):
                                 num_beams=num_beams, do_sample=False, pad_token_id=self.tokenizer.pad_token_id,
                                 **gen_kwargs)
         self.train(was_training)
+        if on_finish is not None:
+            on_finish(len(prompts))
         return [s.strip() for s in self.tokenizer.batch_decode(ids, skip_special_tokens=True)]
