@@ -179,6 +179,8 @@ def greedy_generate(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, p
     injects per row (the CMT's action memory) can follow the changing batch. ``on_finish(n)``
     is told each time ``n`` rows have ended (progress bars)."""
     batch = input_ids.shape[0]
+    if batch == 0 or max_new_tokens <= 0:
+        return input_ids.new_full((batch, 0), pad_token_id)
     slots = batch if slots is None else max(1, min(int(slots), batch))
     if slots < batch and not refillable(preallocated_cache(llm.config, 1)):
         outs = []
