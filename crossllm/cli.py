@@ -73,7 +73,9 @@ def evaluate(
     robustness: bool = typer.Option(False, help="Also run the 9 command patterns of the paper's Table 3."),
     patterns: Optional[str] = typer.Option(None, help="Your own robustness pattern file (one pattern a line)."),
     limit: Optional[int] = typer.Option(None, help="Evaluate at most this many samples per split."),
-    batch_size: Optional[int] = typer.Option(None, help="Rows per generate call (default: crossllm.evaluation.runner.EVAL_BATCH)."),
+    batch_size: Optional[int] = typer.Option(
+        None, help="Rows in flight per generation (a finished row's slot goes to the next prompt) and per act "
+                   "batch (default: crossllm.evaluation.runner.EVAL_BATCH)."),
     out: Optional[str] = typer.Option(None, help="Where to write metrics.json, report.md and plots."),
 ):
     """Measure a checkpoint as the CrossT5 paper does; writes metrics.json, report.md and PNG plots."""
