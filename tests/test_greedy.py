@@ -129,7 +129,8 @@ def test_the_unsplit_reference_is_hf_generate_of_the_frozen_llm(family, tiny_dir
 def test_slots_refill_freed_rows_and_give_every_row_its_own_output(family, tiny_dir):
     """Continuous batching: with fewer slots than prompts, a row that ends hands its slot
     (and its rows of the KV cache) to the next prompt, and each prompt still gets exactly
-    the tokens it gets in one full batch. Sliding-window families run in groups instead."""
+    the tokens it gets in one full batch, sliding-window families included (HF's own sliding
+    layers in the full batch, full buffers and the window mask with slots)."""
     from crossllm.adapters.greedy import preallocated_cache, refillable
 
     m = CrossModel.from_pretrained(str(tiny_dir(family))).eval()
@@ -146,11 +147,9 @@ def test_slots_refill_freed_rows_and_give_every_row_its_own_output(family, tiny_
     assert torch.equal(got, want), (family, got, want)
     assert (want == eos).any(1).sum() >= 2, want  # rows end early, so slots do free up
     assert max(len(p) for p in passes) <= 3 and sum(ended) == len(prompts)
-    if refillable(preallocated_cache(m.llm.config, 1)):
-        mixed = [p for p in passes if len(set(p)) > 1 and max(p) - min(p) >= 3]
-        assert mixed, passes  # a pass held a late prompt beside an early one: a slot was refilled
-    else:
-        assert all(max(p) // 3 == min(p) // 3 for p in passes), passes  # groups of 3, one after another
+    assert refillable(preallocated_cache(m.llm.config, 1, sliding_in_full=True))  # sliding windows too
+    mixed = [p for p in passes if len(set(p)) > 1 and max(p) - min(p) >= 3]
+    assert mixed, passes  # a pass held a late prompt beside an early one: a slot was refilled
 
 
 def test_slot_refill_moves_the_cache_both_ways_and_keeps_every_output(tiny_dir, monkeypatch):
@@ -174,3 +173,27 @@ def test_slot_refill_moves_the_cache_both_ways_and_keeps_every_output(tiny_dir, 
     got = greedy_generate(*args, slots=2)
     assert torch.equal(got, want), (got, want)
     assert any(k < 0 for k in moves) and any(k > 0 for k in moves), moves
+
+
+@pytest.mark.parametrize("family", ["llama", "gemma3_text"])
+def test_cmt_generation_with_slots_keeps_each_rows_action(family, tiny_dir):
+    """A refilled slot takes its new prompt's action memory: with 2 slots over 8 prompts (each
+    its own action) every text equals that of one full batch, and the chunks' texts differ."""
+    m = CrossModel.from_pretrained(str(tiny_dir(family)), cmt={"null_baseline": True}).eval()
+    g = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        m.cmt.residual.weight.copy_(torch.randn(m.cmt.residual.weight.shape, generator=g) * 0.5)
+    prompts = [PROMPTS[i % 4] + " now" * (i // 4) for i in range(8)]
+    action = m.rest_action(len(prompts))
+    action.features.add_(torch.randn(action.features.shape, generator=g))
+    tb = m.tokenize(prompts, left_pad=True)
+    eos = _stopping_token(m, tb, 10)
+    done: list[int] = []
+    full = m.generate_text(prompts, action, max_new_tokens=10, eos_token_id=eos)
+    slotted = m.generate_text(prompts, action, max_new_tokens=10, eos_token_id=eos, batch_size=2,
+                              on_finish=done.append)
+    assert slotted == full and sum(done) == len(prompts)
+    assert len(set(full)) > 2, full
+    swapped = m.generate_text(prompts, action.take([1, 0, 3, 2, 5, 4, 7, 6]), max_new_tokens=10,
+                              eos_token_id=eos, batch_size=2)
+    assert swapped != full  # the action still reaches each row

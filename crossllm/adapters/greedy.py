@@ -106,14 +106,21 @@ def _preallocated_layer_class():
     return DynamicLayer, _PreallocatedLayer
 
 
-def preallocated_cache(config, capacity: int):
+def preallocated_cache(config, capacity: int, sliding_in_full: bool = False):
     """HF's ``DynamicCache`` for ``config`` whose plain (full-attention) layers hold ``capacity``
-    positions without reallocating; sliding-window and other layer kinds stay HF's."""
+    positions without reallocating; sliding-window and other layer kinds stay HF's.
+
+    ``sliding_in_full``: sliding-window layers get a full buffer too (so that a freed slot can
+    take a new prompt). They then keep every position, and the window is the attention mask's
+    alone: HF builds the sliding mask from cache positions whatever the layer keeps, and a
+    row's tokens are contiguous in the cache, so each query sees the same keys."""
     from transformers import DynamicCache
+    from transformers.cache_utils import DynamicSlidingWindowLayer
 
     plain, preallocated = _preallocated_layer_class()
+    kinds = (plain, DynamicSlidingWindowLayer) if sliding_in_full else (plain,)
     cache = DynamicCache(config=config)
-    cache.layers = [preallocated(capacity) if type(layer) is plain else layer for layer in cache.layers]
+    cache.layers = [preallocated(capacity) if type(layer) in kinds else layer for layer in cache.layers]
     return cache
 
 
@@ -149,7 +156,8 @@ TRIM_AT = 64
 
 def refillable(cache) -> bool:
     """Whether a finished row's slot can take a new prompt mid-generation: every layer is a
-    preallocated full-attention buffer (HF's sliding-window layers keep their own layout)."""
+    preallocated buffer (``preallocated_cache(..., sliding_in_full=True)``; other layer kinds,
+    such as linear attention, keep their own layout)."""
     _, preallocated = _preallocated_layer_class()
     return all(type(layer) is preallocated for layer in cache.layers)
 
@@ -171,8 +179,8 @@ def greedy_generate(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, p
     its slot; the next waiting prompt (in the given order) is prefilled and its keys/values
     are written into the freed rows of the cache (continuous batching), so late steps do not
     run on a few long rows while short ones wait for the next call. Rows come out in the
-    given order. Where a layer cannot take a new row (sliding-window caches) the prompts run
-    in groups of ``slots`` instead.
+    given order. Where a cache layer cannot take a new row (neither full nor sliding-window
+    attention) the prompts run in groups of ``slots`` instead.
 
     ``on_rows(rows, positions)`` is called before every forward pass with the indices (into
     the original batch) of the rows in it and their position ids, so that whatever a hook
@@ -182,7 +190,7 @@ def greedy_generate(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, p
     if batch == 0 or max_new_tokens <= 0:
         return input_ids.new_full((batch, 0), pad_token_id)
     slots = batch if slots is None else max(1, min(int(slots), batch))
-    if slots < batch and not refillable(preallocated_cache(llm.config, 1)):
+    if slots < batch and not refillable(preallocated_cache(llm.config, 1, sliding_in_full=True)):
         outs = []
         for start in range(0, batch, slots):
             part = slice(start, start + slots)
@@ -236,7 +244,8 @@ class _SlotDecoder:
     def run(self, slots: int) -> Tensor:
         first = self.take(slots)
         width = int(self.prompt_len[first].max())
-        cache = preallocated_cache(self.llm.config, width + self.max_new)
+        # without a queue (one batch) sliding-window layers stay HF's: what tests compare with HF's generate
+        cache = preallocated_cache(self.llm.config, width + self.max_new, sliding_in_full=bool(self.queue))
         can_refill = bool(self.queue) and refillable(cache)
         rows, mask, pos, nxt = self.prefill(first, cache)
         live = ~self.record(rows, nxt)
@@ -253,7 +262,7 @@ class _SlotDecoder:
                         layer.shift(n - need)
                     mask = torch.nn.functional.pad(mask, (need - n, 0))
                     n = need
-                part = preallocated_cache(self.llm.config, need)
+                part = preallocated_cache(self.llm.config, need, sliding_in_full=True)
                 index, new_mask, new_pos, new_nxt = self.prefill(new, part)
                 for layer, fresh in zip(cache.layers, part.layers):
                     layer.place(free, fresh.keys, fresh.values)
