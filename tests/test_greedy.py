@@ -197,3 +197,22 @@ def test_cmt_generation_with_slots_keeps_each_rows_action(family, tiny_dir):
     swapped = m.generate_text(prompts, action.take([1, 0, 3, 2, 5, 4, 7, 6]), max_new_tokens=10,
                               eos_token_id=eos, batch_size=2)
     assert swapped != full  # the action still reaches each row
+
+
+def test_slots_on_a_cache_that_cannot_take_new_rows_run_in_groups(tiny_dir, monkeypatch):
+    """A cache layer kind greedy.py cannot refill (say, linear attention): the prompts run in
+    consecutive groups of ``slots``, each row still with its own full-batch tokens."""
+    import crossllm.adapters.greedy as greedy
+
+    m = CrossModel.from_pretrained(str(tiny_dir("llama"))).eval()
+    prompts = [PROMPTS[i % 4] + " now" * (i // 4) for i in range(7)]
+    tb = m.tokenize(prompts, left_pad=True)
+    eos = _stopping_token(m, tb, 12)
+    args = (m.llm, tb.input_ids, tb.attention_mask, m.adapter.positions(tb.attention_mask), 12,
+            m.tokenizer.pad_token_id, [eos])
+    want = greedy_generate(*args)
+    monkeypatch.setattr(greedy, "refillable", lambda cache: False)
+    passes: list[list[int]] = []
+    got = greedy_generate(*args, on_rows=lambda rows, pos: passes.append(rows.tolist()), slots=3)
+    assert torch.equal(got, want), (got, want)
+    assert all(max(p) // 3 == min(p) // 3 for p in passes) and {max(p) // 3 for p in passes} == {0, 1, 2}, passes

@@ -173,6 +173,11 @@ class EncoderDecoderAdapter(SplitAdapter):
                 handle.remove()
         return out.logits
 
+    def refills(self, gen_kwargs: dict) -> bool:
+        """Whether ``generate`` can give a finished row's slot to a waiting prompt: never here
+        (HF's encoder-decoder loop); callers run chunks instead."""
+        return False
+
     def generate(self, hidden: Tensor, attention_mask: Tensor, **gen_kwargs) -> Tensor:
         """Generated ids (decoder side only) from the hidden states at the split."""
         from transformers.modeling_outputs import BaseModelOutput
@@ -248,16 +253,23 @@ class DecoderOnlyAdapter(SplitAdapter):
         finally:
             handle.remove()
 
+    def refills(self, gen_kwargs: dict) -> bool:
+        """Whether ``generate(..., slots=n)`` keeps ``n`` rows in flight: plain greedy decoding only."""
+        return plain_greedy(self.llm, gen_kwargs)
+
     def generate(self, input_ids: Tensor, attention_mask: Tensor,
                  on_rows: Callable[[Tensor, Tensor], None] | None = None, slots: int | None = None,
                  on_finish: Callable[[int], None] | None = None, **gen_kwargs) -> Tensor:
         """New ids only (the prompt is cut off). Plain greedy decoding drops each row from the
         batch once it has ended, or with ``slots`` hands its slot to the next prompt
         (``greedy.py``; ``on_rows`` is told which rows are in each pass); beams, sampling and
-        logits processors are HF's ``generate``, on the whole batch."""
-        if plain_greedy(self.llm, gen_kwargs):
+        logits processors are HF's ``generate``, on the whole batch (``slots`` unused: see
+        ``refills``)."""
+        if self.refills(gen_kwargs):
             return greedy_generate(self.llm, input_ids, attention_mask, self.positions(attention_mask),
                                    gen_kwargs["max_new_tokens"], gen_kwargs["pad_token_id"],
                                    eos_ids(self.llm, gen_kwargs), on_rows, slots, on_finish)
         out = self.llm.generate(input_ids=input_ids, attention_mask=attention_mask, **gen_kwargs)
+        if on_finish is not None:
+            on_finish(input_ids.shape[0])
         return out[:, input_ids.shape[1]:]

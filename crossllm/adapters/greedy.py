@@ -245,8 +245,8 @@ class _SlotDecoder:
         first = self.take(slots)
         width = int(self.prompt_len[first].max())
         # without a queue (one batch) sliding-window layers stay HF's: what tests compare with HF's generate
-        cache = preallocated_cache(self.llm.config, width + self.max_new, sliding_in_full=bool(self.queue))
-        can_refill = bool(self.queue) and refillable(cache)
+        can_refill = bool(self.queue)  # greedy_generate checked that every layer can take a new row
+        cache = preallocated_cache(self.llm.config, width + self.max_new, sliding_in_full=can_refill)
         rows, mask, pos, nxt = self.prefill(first, cache)
         live = ~self.record(rows, nxt)
         refill_at = max(1, int(slots * REFILL_SHARE))

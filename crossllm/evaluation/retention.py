@@ -17,7 +17,6 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from crossllm.adapters.greedy import plain_greedy
 from crossllm.checkpoint import llm_fingerprint
 from crossllm.data.fetch import default_cache_dir
 from crossllm.evaluation.common import write_json
@@ -34,19 +33,18 @@ def generate_unsplit(model, prompts: Sequence[str], max_new_tokens: int, batch_s
     prompts = list(prompts)
     kw = dict(max_new_tokens=max_new_tokens, num_beams=1, do_sample=False,
               pad_token_id=model.tokenizer.pad_token_id, **stop_kwargs(model))
-    refill = not model.is_encoder_decoder and plain_greedy(model.llm, kw)
-    if batch_size is not None and batch_size < len(prompts) and not refill:
+    if batch_size is not None and batch_size < len(prompts) and not model.adapter.refills(kw):
         return generate_in_chunks(lambda part, _, **k: generate_unsplit(model, part, max_new_tokens), prompts,
                                   None, batch_size, on_finish)
     text = model.tokenize(prompts, left_pad=not model.is_encoder_decoder)
     with model.adapter_disabled():  # LoRA methods: the base LLM is the one with its adapter off
         if model.is_encoder_decoder:
             ids = model.llm.generate(input_ids=text.input_ids, attention_mask=text.attention_mask, **kw)
+            if on_finish is not None:
+                on_finish(len(prompts))
         else:  # no hook is in place: the adapter's loop runs the LLM as it is; new ids only
-            ids = model.adapter.generate(text.input_ids, text.attention_mask,
-                                         **({"slots": batch_size, "on_finish": on_finish} if refill else {}), **kw)
-    if on_finish is not None and not refill:
-        on_finish(len(prompts))
+            ids = model.adapter.generate(text.input_ids, text.attention_mask, slots=batch_size,
+                                         on_finish=on_finish, **kw)
     return [s.strip() for s in model.tokenizer.batch_decode(ids, skip_special_tokens=True)]
 
 

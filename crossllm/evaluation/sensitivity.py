@@ -32,7 +32,7 @@ import torch
 from crossllm.evaluation.common import chunks
 from crossllm.evaluation.judge import expected_action
 from crossllm.evaluation.metrics import normalize_text
-from crossllm.evaluation.signals_eval import (length_order, reference_trajectories, stop_kwargs, take_rows,
+from crossllm.evaluation.signals_eval import (length_order, reference_trajectories, stop_kwargs,
                                               task_batch)
 
 
@@ -69,7 +69,7 @@ def text_sensitivity(model, task, signal: str, split: str, indices: list[int], b
     stop = stop_kwargs(model)
 
     def generate(rows: list[int], action) -> dict[int, str]:
-        return dict(zip(rows, model.generate_text([prompts[r] for r in rows], actions=take_rows(action, rows),
+        return dict(zip(rows, model.generate_text([prompts[r] for r in rows], actions=action.take(rows),
                                                   max_new_tokens=max_new_tokens, batch_size=batch_size, **stop)))
 
     if outputs is None:
@@ -136,7 +136,7 @@ def command_sensitivity(model, task, split: str, indices: list[int], batch_size:
         swap_prompts = list(partner.prompts)  # row p: p's partner's command
         own_prompts = list(own.prompts)
         for rows in chunks(length_order(model, swap_prompts, valid), batch_size):
-            action = take_rows(own.action, rows)  # the sample's own first frame
+            action = own.action.take(rows)  # the sample's own first frame
             pred_swap = model.act([swap_prompts[r] for r in rows], actions=action)
             pred_own = ([predicted[r] for r in rows] if predicted is not None
                         else model.act([own_prompts[r] for r in rows], actions=action))

@@ -9,10 +9,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-import torch
 from tqdm.auto import tqdm
 
-from crossllm.action import ActionBatch
 from crossllm.evaluation.common import chunks, pad_trajectories
 from crossllm.evaluation.judge import ACTION_CODES, KinematicJudge, SampleContext
 from crossllm.evaluation.metrics import (bleu2, empty_share, exact_match, normalize_text, nrmse,
@@ -80,11 +78,6 @@ def length_order(model, prompts: Sequence[str], rows: Sequence[int] | None = Non
     return [rows[k] for k in sorted(range(len(rows)), key=lambda k: -lengths[k])]
 
 
-def take_rows(action: ActionBatch, rows: Sequence[int]) -> ActionBatch:
-    """Rows of an action batch, cut to the longest of them (the decoder runs that many steps)."""
-    return action.take(rows)
-
-
 def _degrees(model, first, target, lengths) -> list[np.ndarray]:
     """Normalised first frame + (B, T-1, J) target -> per-sample (T, J) arrays in degrees."""
     full = np.concatenate([first[:, None], target], axis=1)
@@ -123,14 +116,14 @@ def run_signal(model, task, signal: str, split: str, indices: list[int], batch_s
     with tqdm(total=n * (2 if language else 1), desc=desc or f"{signal}/{split}", disable=not progress,
               leave=False) as bar:
         if language:  # one call: finished rows hand their slots to waiting prompts (greedy.py)
-            texts = model.generate_text([prompts[r] for r in ranked], actions=take_rows(full.action, ranked),
+            texts = model.generate_text([prompts[r] for r in ranked], actions=full.action.take(ranked),
                                         max_new_tokens=max_new_tokens, batch_size=batch_size,
                                         on_finish=bar.update, **stop)
             for r, t in zip(ranked, texts):
                 outputs[r] = t
         for rows in chunks(ranked, batch_size):
             batch_prompts = [prompts[r] for r in rows]
-            for r, t in zip(rows, model.act(batch_prompts, actions=take_rows(full.action, rows))):
+            for r, t in zip(rows, model.act(batch_prompts, actions=full.action.take(rows))):
                 predicted[r] = t.astype(np.float64)
             bar.update(len(rows))
     run.predicted = predicted

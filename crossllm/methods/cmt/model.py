@@ -10,7 +10,6 @@ from torch import Tensor
 
 from ...action import ActionBatch, ActionDecoder, ActionEncoder
 from ...cmt import ActionMemory, CrossmodalTransformer
-from ...adapters.greedy import plain_greedy
 from ...modeling import CrossModel, CrossOutput, generate_in_chunks
 from ...text import IGNORE, TextBatch
 
@@ -54,9 +53,7 @@ class _DecodeState:
 
     def __call__(self, rows: Tensor, positions: Tensor) -> None:
         if self.rows is None or not torch.equal(rows, self.rows):  # rows leave, or take new prompts' slots
-            whole = len(rows) == len(self.full.mask) and torch.equal(rows, torch.arange(len(rows), device=rows.device))
-            self.memory = self.full if whole else self.full.select(rows)
-            self.rows = rows
+            self.memory, self.rows = self.full.select(rows), rows
         self.positions = positions
 
     def cmt_inputs(self, hidden: Tensor) -> tuple[Tensor, ActionMemory]:
@@ -141,8 +138,7 @@ class CMTModel(CrossModel):
         prompts = list(prompts)
         kw = dict(max_new_tokens=max_new_tokens, num_beams=num_beams, do_sample=False,
                   pad_token_id=self.tokenizer.pad_token_id, **gen_kwargs)
-        refill = not self.is_encoder_decoder and plain_greedy(self.llm, kw)
-        if batch_size is not None and batch_size < len(prompts) and not refill:
+        if batch_size is not None and batch_size < len(prompts) and not self.adapter.refills(kw):
             return generate_in_chunks(self.generate_text, prompts, actions, batch_size, on_finish,
                                       max_new_tokens=max_new_tokens, num_beams=num_beams, **gen_kwargs)
         was_training = self.training
@@ -154,12 +150,12 @@ class CMTModel(CrossModel):
             low = self.lower_by_length(text.input_ids, text.attention_mask)
             hidden, _ = self.cmt(low, self.positions(text.attention_mask), memory, text.attention_mask)
             ids = self.adapter.generate(hidden, text.attention_mask, **kw)
+            if on_finish is not None:
+                on_finish(len(prompts))
         else:
             state = _DecodeState(memory, self.positions(text.attention_mask))
             with self.adapter.inject(lambda hs: self.cmt(hs, *state.cmt_inputs(hs))[0]):
-                ids = self.adapter.generate(text.input_ids, text.attention_mask, on_rows=state,
-                                            **({"slots": batch_size, "on_finish": on_finish} if refill else {}), **kw)
-        if on_finish is not None and not refill:
-            on_finish(len(prompts))
+                ids = self.adapter.generate(text.input_ids, text.attention_mask, on_rows=state, slots=batch_size,
+                                            on_finish=on_finish, **kw)
         self.train(was_training)
         return [s.strip() for s in self.tokenizer.batch_decode(ids, skip_special_tokens=True)]
