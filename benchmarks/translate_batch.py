@@ -16,6 +16,9 @@ reference, ``generate_unsplit``) through HF's ``generate`` and through crossllm'
 instead, and checks that they are equal. ``--refill both`` times calls of ``--call-size`` prompts
 one after another against one call that keeps that many rows in flight and gives each
 finished row's slot to the next prompt (continuous batching), and checks the texts.
+``--drafts`` adds, per ``--call-size``, one call given the frozen LLM's own outputs as drafts
+(what ``crossllm eval`` does for translate: ``crossllm/adapters/drafted.py``); those outputs
+are generated first, in the same process, and timed apart (``reference_seconds``).
 """
 from __future__ import annotations
 
@@ -95,6 +98,8 @@ def main() -> None:
                          "keeps that many rows in flight and refills finished rows' slots (only), or both")
     ap.add_argument("--unsplit", action="store_true",
                     help="time the frozen LLM's own outputs: HF's generate vs crossllm's greedy loop")
+    ap.add_argument("--drafts", action="store_true",
+                    help="also time one call per --call-size with the frozen LLM's outputs as drafts")
     ap.add_argument("--json", help="also write the result here")
     args = ap.parse_args()
 
@@ -138,13 +143,27 @@ def main() -> None:
                     outputs[name] = [t for i in range(0, len(prompts), size)
                                      for t in model.generate_text(prompts[i:i + size], max_new_tokens=tokens, **kw)]
                 seconds.setdefault(name, []).append(round(time.perf_counter() - t0, 2))
+    extra = {}
+    if args.drafts:
+        from crossllm.evaluation.retention import _unsplit_with_ids
+
+        t0 = time.perf_counter()
+        reference, drafts = _unsplit_with_ids(model, prompts, tokens, max(sizes), None)
+        extra["reference_seconds"] = round(time.perf_counter() - t0, 2)
+        for _ in range(args.repeats):
+            for size in sizes:
+                name = f"{size}/drafts"
+                t0 = time.perf_counter()
+                outputs[name] = model.generate_text(prompts, max_new_tokens=tokens, batch_size=size, drafts=drafts, **kw)
+                seconds.setdefault(name, []).append(round(time.perf_counter() - t0, 2))
+        extra["identical_to_reference"] = sum(a == b for a, b in zip(outputs[name], reference))
     texts = list(outputs.values())[-1]
     lengths = [len(model.tokenizer(t, add_special_tokens=False)["input_ids"]) for t in texts]
     result = {"checkpoint": args.checkpoint, "prompts": len(prompts), "max_new_tokens": tokens,
               "seconds": seconds if len(seconds) > 1 or args.repeats > 1 else next(iter(seconds.values()))[0],
               "texts_equal": len({json.dumps(o) for o in outputs.values()}) == 1,
               "output_tokens_max": max(lengths), "output_tokens_mean": round(sum(lengths) / len(lengths), 1),
-              "machine": machine()}
+              **extra, "machine": machine()}
     _emit(result, args.json)
     if args.save:
         Path(args.save).write_text(json.dumps(texts), encoding="utf-8")

@@ -175,10 +175,13 @@ class CrossModel(nn.Module):
     @torch.no_grad()
     def generate_text(self, prompts: Sequence[str], actions=None, max_new_tokens: int = 32,
                       num_beams: int = 1, batch_size: int | None = None,
-                      on_finish: Callable[[int], None] | None = None, **gen_kwargs) -> list[str]:
+                      on_finish: Callable[[int], None] | None = None,
+                      drafts: Sequence[Sequence[int]] | None = None, **gen_kwargs) -> list[str]:
         """Batched greedy/beam generation; with ``actions=None`` the "at rest" input is used.
         ``batch_size``: at most this many prompts per forward pass (default: all at once);
-        ``on_finish(n)`` is told as ``n`` more prompts are done (progress bars)."""
+        ``on_finish(n)`` is told as ``n`` more prompts are done (progress bars); ``drafts``:
+        guessed new token ids per prompt, which a method may check in one pass instead of
+        decoding them (never changing the texts) or ignore."""
         raise NotImplementedError
 
     @torch.no_grad()

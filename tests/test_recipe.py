@@ -149,12 +149,17 @@ def test_unsplit_outputs_are_cached_by_llm_prompts_and_budget(tiny_dir, tmp_path
     monkeypatch.setenv("CROSSLLM_CACHE", str(tmp_path))
     m = CrossModel.from_pretrained(str(tiny_dir("llama")))
     prompts = ["translate: the house", "push red"]
-    first = retention.generate_unsplit_batched(m, prompts, 5, 8, progress=False)
+    first = retention.unsplit_reference(m, prompts, 5, 8, progress=False)
+    assert first[0] == retention.generate_unsplit(m, prompts, 5)
+    decoded = [t.strip() for t in m.tokenizer.batch_decode(first[1], skip_special_tokens=True)]
+    assert decoded == first[0] and all(first[1])  # the token ids came with the texts
     files = list((tmp_path / "unsplit").glob("*.json"))
     assert len(files) == 1
     calls = []
-    monkeypatch.setattr(retention, "_generate_unsplit_batched", lambda *a, **k: calls.append(a) or ["x", "y"])
-    assert retention.generate_unsplit_batched(m, prompts, 5, 8, progress=False) == first and not calls
+    fake = (["x", "y"], [[1], [2]])
+    monkeypatch.setattr(retention, "_generate_unsplit_batched", lambda *a, **k: calls.append(a) or fake)
+    assert retention.unsplit_reference(m, prompts, 5, 8, progress=False) == first and not calls
+    assert retention.generate_unsplit_batched(m, prompts, 5, 8, progress=False) == first[0] and not calls
     assert retention.generate_unsplit_batched(m, prompts, 6, 8, progress=False) == ["x", "y"]  # other budget
     files[0].write_text("not json")  # damaged: generated again, not trusted
     assert retention.generate_unsplit_batched(m, prompts, 5, 8, progress=False) == ["x", "y"]

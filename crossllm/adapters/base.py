@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from contextlib import contextmanager
-from typing import Callable, ClassVar, Iterator
+from typing import Callable, ClassVar, Iterator, Sequence
 
 import torch
 from torch import Tensor, nn
@@ -259,16 +259,17 @@ class DecoderOnlyAdapter(SplitAdapter):
 
     def generate(self, input_ids: Tensor, attention_mask: Tensor,
                  on_rows: Callable[[Tensor, Tensor], None] | None = None, slots: int | None = None,
-                 on_finish: Callable[[int], None] | None = None, **gen_kwargs) -> Tensor:
+                 on_finish: Callable[[int], None] | None = None,
+                 drafts: Sequence[Sequence[int]] | None = None, **gen_kwargs) -> Tensor:
         """New ids only (the prompt is cut off). Plain greedy decoding drops each row from the
-        batch once it has ended, or with ``slots`` hands its slot to the next prompt
-        (``greedy.py``; ``on_rows`` is told which rows are in each pass); beams, sampling and
-        logits processors are HF's ``generate``, on the whole batch (``slots`` unused: see
-        ``refills``)."""
+        batch once it has ended, or with ``slots`` hands its slot to the next prompt, and
+        checks ``drafts`` (guessed new ids per row) before decoding (``greedy.py``; ``on_rows``
+        is told which rows are in each pass); beams, sampling and logits processors are HF's
+        ``generate``, on the whole batch (``slots`` and ``drafts`` unused: see ``refills``)."""
         if self.refills(gen_kwargs):
             return greedy_generate(self.llm, input_ids, attention_mask, self.positions(attention_mask),
                                    gen_kwargs["max_new_tokens"], gen_kwargs["pad_token_id"],
-                                   eos_ids(self.llm, gen_kwargs), on_rows, slots, on_finish)
+                                   eos_ids(self.llm, gen_kwargs), on_rows, slots, on_finish, drafts)
         out = self.llm.generate(input_ids=input_ids, attention_mask=attention_mask, **gen_kwargs)
         if on_finish is not None:
             on_finish(input_ids.shape[0])

@@ -25,10 +25,12 @@ a SmolLM2 translate batch's time on CPU, docs/benchmarks.md).
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import torch
 from torch import Tensor, nn
+
+from .drafted import append_tokens, clip, ended, verify_drafts
 
 # generate() arguments the loop implements; any other one goes to HF's generate
 HANDLED = frozenset({"max_new_tokens", "num_beams", "do_sample", "pad_token_id", "eos_token_id"})
@@ -172,7 +174,8 @@ def _unpad(ids: Tensor, mask: Tensor, pos: Tensor) -> tuple[Tensor, Tensor, Tens
 def greedy_generate(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, positions: Tensor,
                     max_new_tokens: int, pad_token_id: int, eos_token_ids: list[int],
                     on_rows: Callable[[Tensor, Tensor], None] | None = None, slots: int | None = None,
-                    on_finish: Callable[[int], None] | None = None) -> Tensor:
+                    on_finish: Callable[[int], None] | None = None,
+                    drafts: Sequence[Sequence[int]] | None = None) -> Tensor:
     """(B, ≤ max_new_tokens) new ids, left-padded prompts in, padding after each row's EOS.
 
     ``slots``: at most this many rows in a forward pass (default: all). A row that ends frees
@@ -185,10 +188,17 @@ def greedy_generate(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, p
     ``on_rows(rows, positions)`` is called before every forward pass with the indices (into
     the original batch) of the rows in it and their position ids, so that whatever a hook
     injects per row (the CMT's action memory) can follow the changing batch. ``on_finish(n)``
-    is told each time ``n`` rows have ended (progress bars)."""
+    is told each time ``n`` rows have ended (progress bars).
+
+    ``drafts``: a guess of each row's new token ids (an empty one: no guess). The guesses are
+    checked in prefill-sized passes first (``drafted.py``) and decoding goes on where one
+    fails; the output is the same whatever they are, only the work differs."""
     batch = input_ids.shape[0]
     if batch == 0 or max_new_tokens <= 0:
         return input_ids.new_full((batch, 0), pad_token_id)
+    if drafts is not None:
+        return _drafted(llm, input_ids, attention_mask, positions, max_new_tokens, pad_token_id, eos_token_ids,
+                        on_rows, slots, on_finish, drafts)
     slots = batch if slots is None else max(1, min(int(slots), batch))
     if slots < batch and not refillable(preallocated_cache(llm.config, 1, sliding_in_full=True)):
         outs = []
@@ -201,6 +211,39 @@ def greedy_generate(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, p
         return torch.cat([torch.nn.functional.pad(o, (0, width - o.shape[1]), value=pad_token_id) for o in outs])
     return _SlotDecoder(llm, input_ids, attention_mask, positions, max_new_tokens, pad_token_id, eos_token_ids,
                         on_rows, on_finish).run(slots)
+
+
+def _drafted(llm, input_ids, attention_mask, positions, max_new_tokens, pad_token_id, eos_token_ids,
+             on_rows, slots, on_finish, drafts) -> Tensor:
+    """``greedy_generate`` with drafts: the confirmed tokens, then plain decoding for the rows
+    they do not end, from their prompt and confirmed tokens (each row up to its own budget)."""
+    if len(drafts) != input_ids.shape[0]:
+        raise ValueError(f"{len(drafts)} drafts for {input_ids.shape[0]} prompts: give one per prompt (empty: no guess)")
+    eos = set(eos_token_ids)
+    confirmed = verify_drafts(llm, input_ids, attention_mask, positions, drafts, max_new_tokens, pad_token_id,
+                              eos_token_ids, on_rows)
+    open_rows = [r for r, toks in enumerate(confirmed) if not ended(toks, max_new_tokens, eos)]
+    if on_finish is not None and len(confirmed) > len(open_rows):
+        on_finish(len(confirmed) - len(open_rows))
+    out = input_ids.new_full((input_ids.shape[0], max_new_tokens), pad_token_id)
+    for r, toks in enumerate(confirmed):
+        out[r, :len(toks)] = torch.as_tensor(toks, dtype=out.dtype)
+    if open_rows:
+        tails = [confirmed[r] for r in open_rows]
+        ids, mask, pos = append_tokens(input_ids, attention_mask, positions, open_rows, tails, pad_token_id)
+        index = torch.tensor(open_rows, dtype=torch.long, device=input_ids.device)
+        hook = None if on_rows is None else (lambda rows, p: on_rows(index[rows], p))
+        # one budget for all (the largest left); a row's tokens past its own are cut off below
+        rest = greedy_generate(llm, ids, mask, pos, max_new_tokens - min(len(t) for t in tails), pad_token_id,
+                               eos_token_ids, hook, slots, on_finish)
+        for i, (r, tail) in enumerate(zip(open_rows, tails)):
+            more = rest[i, :max_new_tokens - len(tail)]
+            out[r, len(tail):len(tail) + more.shape[0]] = more
+    written = [len(t) for t in confirmed]
+    for i, r in enumerate(open_rows):
+        row = out[r].tolist()
+        written[r] = len(clip(row, max_new_tokens, eos)) if any(t in eos for t in row) else max_new_tokens
+    return out[:, :max(written)]
 
 
 class _SlotDecoder:

@@ -17,6 +17,8 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
+from crossllm.adapters.drafted import clip
+from crossllm.adapters.greedy import eos_ids
 from crossllm.checkpoint import llm_fingerprint
 from crossllm.data.fetch import default_cache_dir
 from crossllm.evaluation.common import write_json
@@ -30,12 +32,20 @@ def generate_unsplit(model, prompts: Sequence[str], max_new_tokens: int, batch_s
                      on_finish: Callable[[int], None] | None = None) -> list[str]:
     """The frozen LLM's greedy output for ``prompts``, tokenised exactly as ``generate_text`` does
     (``batch_size`` rows in flight, as there: the same slots, so the same batches)."""
-    prompts = list(prompts)
+    return _unsplit_with_ids(model, list(prompts), max_new_tokens, batch_size, on_finish)[0]
+
+
+def _unsplit_with_ids(model, prompts: list[str], max_new_tokens: int, batch_size: int | None,
+                      on_finish: Callable[[int], None] | None) -> tuple[list[str], list[list[int]]]:
+    """``generate_unsplit``'s texts and, for decoder-only LLMs, each row's new token ids up to
+    its EOS (the split model's drafts: ``generate_text(drafts=...)``; empty lists otherwise)."""
     kw = dict(max_new_tokens=max_new_tokens, num_beams=1, do_sample=False,
               pad_token_id=model.tokenizer.pad_token_id, **stop_kwargs(model))
+    none: list[list[int]] = [[] for _ in prompts]
     if batch_size is not None and batch_size < len(prompts) and not model.adapter.refills(kw):
-        return generate_in_chunks(lambda part, _, **k: generate_unsplit(model, part, max_new_tokens), prompts,
-                                  None, batch_size, on_finish)
+        texts = generate_in_chunks(lambda part, _, **k: generate_unsplit(model, part, max_new_tokens), prompts,
+                                   None, batch_size, on_finish)
+        return texts, none
     text = model.tokenize(prompts, left_pad=not model.is_encoder_decoder)
     with model.adapter_disabled():  # LoRA methods: the base LLM is the one with its adapter off
         if model.is_encoder_decoder:
@@ -45,7 +55,11 @@ def generate_unsplit(model, prompts: Sequence[str], max_new_tokens: int, batch_s
         else:  # no hook is in place: the adapter's loop runs the LLM as it is; new ids only
             ids = model.adapter.generate(text.input_ids, text.attention_mask, slots=batch_size,
                                          on_finish=on_finish, **kw)
-    return [s.strip() for s in model.tokenizer.batch_decode(ids, skip_special_tokens=True)]
+    texts = [s.strip() for s in model.tokenizer.batch_decode(ids, skip_special_tokens=True)]
+    if model.is_encoder_decoder:
+        return texts, none
+    eos = set(eos_ids(model.llm, kw))
+    return texts, [clip(row, ids.shape[1], eos) for row in ids.tolist()]
 
 
 def _cache_file(model, prompts: list[str], max_new_tokens: int) -> Path | None:
@@ -58,8 +72,9 @@ def _cache_file(model, prompts: list[str], max_new_tokens: int) -> Path | None:
     key = json.dumps({"path": str(Path(resolved.path).expanduser().resolve()) if Path(resolved.path).exists()
                       else resolved.path, "gguf": resolved.gguf_file, "revision": model.config.revision,
                       "dtype": model.config.dtype, "llm": llm_fingerprint(model.llm), "prompts": prompts,
-                      # version 2: rows in flight refill freed slots (greedy.py), so the batches differ
-                      "max_new_tokens": max_new_tokens, "version": 2}, sort_keys=True)
+                      # version 2: rows in flight refill freed slots (greedy.py), so the batches differ;
+                      # 3: the token ids are kept too
+                      "max_new_tokens": max_new_tokens, "version": 3}, sort_keys=True)
     return default_cache_dir() / "unsplit" / f"{hashlib.sha256(key.encode()).hexdigest()[:32]}.json"
 
 
@@ -67,33 +82,42 @@ def generate_unsplit_batched(model, prompts: Sequence[str], max_new_tokens: int,
                              progress: bool = True, desc: str = "unsplit LLM") -> list[str]:
     """``generate_unsplit`` in batches of similar prompt length; outputs in the order of ``prompts``.
     Cached on disk (JSON, ``$CROSSLLM_CACHE/unsplit``) by base LLM, prompts and token budget."""
+    return unsplit_reference(model, prompts, max_new_tokens, batch_size, progress, desc)[0]
+
+
+def unsplit_reference(model, prompts: Sequence[str], max_new_tokens: int, batch_size: int,
+                      progress: bool = True, desc: str = "unsplit LLM") -> tuple[list[str], list[list[int]]]:
+    """``generate_unsplit_batched``'s texts and their token ids (``_unsplit_with_ids``)."""
     prompts = list(prompts)
     cache = _cache_file(model, prompts, max_new_tokens)
     if cache is not None and cache.is_file():
         try:
             saved = json.loads(cache.read_text(encoding="utf-8"))
-            if isinstance(saved, list) and len(saved) == len(prompts) and all(isinstance(x, str) for x in saved):
-                return saved
-        except (OSError, ValueError):
+            texts, ids = saved["texts"], saved["ids"]
+            if (len(texts) == len(ids) == len(prompts) and all(isinstance(x, str) for x in texts)
+                    and all(isinstance(row, list) and all(isinstance(t, int) for t in row) for row in ids)):
+                return texts, ids
+        except (OSError, ValueError, KeyError, TypeError):
             pass  # unreadable: generate again and rewrite it
     out = _generate_unsplit_batched(model, prompts, max_new_tokens, batch_size, progress, desc)
     if cache is not None:
         try:
-            write_json(cache, out, indent=None)
+            write_json(cache, {"texts": out[0], "ids": out[1]}, indent=None)
         except OSError:
             pass  # a read-only cache only costs time
     return out
 
 
 def _generate_unsplit_batched(model, prompts: list[str], max_new_tokens: int, batch_size: int,
-                              progress: bool, desc: str) -> list[str]:
+                              progress: bool, desc: str) -> tuple[list[str], list[list[int]]]:
     order = length_order(model, prompts)
     with tqdm(total=len(prompts), desc=desc, disable=not progress, leave=False) as bar:
-        texts = generate_unsplit(model, [prompts[r] for r in order], max_new_tokens, batch_size, bar.update)
+        texts, ids = _unsplit_with_ids(model, [prompts[r] for r in order], max_new_tokens, batch_size, bar.update)
     out: list[str] = [""] * len(prompts)
-    for r, text in zip(order, texts):
-        out[r] = text
-    return out
+    out_ids: list[list[int]] = [[] for _ in prompts]
+    for r, text, row in zip(order, texts, ids):
+        out[r], out_ids[r] = text, row
+    return out, out_ids
 
 
 def _pair(preds: list[str], refs: list[str]) -> dict:

@@ -20,7 +20,7 @@ from crossllm.data import DataError, load_dataset, resolve_data_root
 from crossllm.factory import load_checkpoint
 from crossllm.evaluation.checkpoints import find_checkpoints, run_config_of, same_model, training_info
 from crossllm.evaluation.common import EvaluationError, joint_range, parse_split, select_indices
-from crossllm.evaluation.retention import generate_unsplit_batched, retention_metrics
+from crossllm.evaluation.retention import retention_metrics, unsplit_reference
 from crossllm.evaluation.robustness import evaluate_robustness, load_patterns
 from crossllm.evaluation.sensitivity import command_sensitivity, text_sensitivity
 from crossllm.evaluation.signals_eval import SignalRun, make_judge, max_new_tokens_for, run_signal, score_signal
@@ -64,7 +64,7 @@ class Evaluator:
         self.ranges = {s: joint_range(dataset.split(s)) for s in splits}
         self.judge, self.judge_note = make_judge(dataset)
         self.token_cap = 2 * run_cfg.data.max_language_tokens
-        self._unsplit: dict[str, list[str]] = {}
+        self._unsplit: dict[str, tuple[list[str], list[list[int]]]] = {}
 
     def evaluate(self, model) -> CheckpointEval:
         self.task.model = model
@@ -73,8 +73,12 @@ class Evaluator:
         for signal in self.signals:
             scores[signal] = {}
             for split in self.splits:
+                # translate should repeat the frozen LLM's own output: computed (or cached) for
+                # retention anyway, it is the drafts that one pass checks instead of decoding it
+                drafts = (lambda prompts, n, split=split: self._reference(model, split, prompts, n)[1]) \
+                    if signal == "translate" else None
                 run = run_signal(model, self.task, signal, split, self.indices[split], self.batch_size,
-                                 token_cap=self.token_cap, progress=self.progress)
+                                 token_cap=self.token_cap, progress=self.progress, drafts=drafts)
                 result.runs[(signal, split)] = run
                 scores[signal][split] = score_signal(run, self.task, self.ranges[split], self.judge)
                 sens = self._sensitivity(model, run, split)
@@ -101,15 +105,20 @@ class Evaluator:
                                        predicted=run.predicted)
         return None
 
+    def _reference(self, model, split: str, prompts: list[str], n_tokens: int) -> tuple[list[str], list[list[int]]]:
+        """The frozen LLM's translations of ``split`` (texts, token ids): computed once."""
+        if split not in self._unsplit:
+            self._unsplit[split] = unsplit_reference(model, prompts, n_tokens, self.batch_size, self.progress,
+                                                     f"unsplit LLM/{split}")
+        return self._unsplit[split]
+
     def _retention(self, model, runs) -> dict:
         out = {}
         for split in self.splits:
             run = runs[("translate", split)]
-            if split not in self._unsplit:
-                n_tokens = run.max_new_tokens or max_new_tokens_for(model, run.references, self.token_cap)
-                self._unsplit[split] = generate_unsplit_batched(model, run.prompts, n_tokens, self.batch_size,
-                                                                self.progress, f"unsplit LLM/{split}")
-            out[split] = retention_metrics(run.outputs, self._unsplit[split], run.references)
+            n_tokens = run.max_new_tokens or max_new_tokens_for(model, run.references, self.token_cap)
+            texts = self._reference(model, split, run.prompts, n_tokens)[0]
+            out[split] = retention_metrics(run.outputs, texts, run.references)
         return out
 
     def data_info(self) -> dict:

@@ -87,7 +87,8 @@ def _degrees(model, first, target, lengths) -> list[np.ndarray]:
 def run_signal(model, task, signal: str, split: str, indices: list[int], batch_size: int,
                language: bool = True, max_new_tokens: int | None = None, token_cap: int = 128,
                prompt_fn: Callable[[list, list[str]], list[str]] | None = None,
-               progress: bool = True, desc: str | None = None) -> SignalRun:
+               progress: bool = True, desc: str | None = None,
+               drafts: Callable[[list[str], int], list[list[int]]] | None = None) -> SignalRun:
     """Generate text (``model.generate_text``) and trajectories (``model.act``) batch by batch.
 
     Batches are formed in order of tokenised prompt length (less padding); the results are
@@ -95,6 +96,8 @@ def run_signal(model, task, signal: str, split: str, indices: list[int], batch_s
     only). Unset ``max_new_tokens``: the longest reference + a margin, or
     ``EMPTY_TARGET_TOKENS`` where the target is empty (only emptiness is scored there).
     ``prompt_fn(samples, prompts)`` may replace the task's prompts (robustness patterns).
+    ``drafts(prompts, max_new_tokens)``: guessed output token ids per prompt, which
+    ``generate_text`` checks in one pass instead of decoding them (the texts do not change).
     """
     run = SignalRun(signal, split, list(indices))
     n = len(run.indices)
@@ -116,9 +119,11 @@ def run_signal(model, task, signal: str, split: str, indices: list[int], batch_s
     with tqdm(total=n * (2 if language else 1), desc=desc or f"{signal}/{split}", disable=not progress,
               leave=False) as bar:
         if language:  # one call: finished rows hand their slots to waiting prompts (greedy.py)
+            guess = None if drafts is None else drafts(prompts, max_new_tokens)
             texts = model.generate_text([prompts[r] for r in ranked], actions=full.action.take(ranked),
                                         max_new_tokens=max_new_tokens, batch_size=batch_size,
-                                        on_finish=bar.update, **stop)
+                                        on_finish=bar.update,
+                                        drafts=None if guess is None else [guess[r] for r in ranked], **stop)
             for r, t in zip(ranked, texts):
                 outputs[r] = t
         for rows in chunks(ranked, batch_size):

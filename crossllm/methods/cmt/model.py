@@ -130,11 +130,15 @@ class CMTModel(CrossModel):
     @torch.no_grad()
     def generate_text(self, prompts: Sequence[str], actions=None, max_new_tokens: int = 32,
                       num_beams: int = 1, batch_size: int | None = None,
-                      on_finish: Callable[[int], None] | None = None, **gen_kwargs) -> list[str]:
+                      on_finish: Callable[[int], None] | None = None,
+                      drafts: Sequence[Sequence[int]] | None = None, **gen_kwargs) -> list[str]:
         """Batched, KV-cached generation. The action encoding and the CMT's keys/values are
         computed once per call; with ``actions=None`` the "at rest" input is used. With
         ``batch_size``, decoder-only greedy decoding keeps that many rows in flight and gives a
-        finished row's slot to the next prompt; other paths run chunks of ``batch_size``."""
+        finished row's slot to the next prompt; other paths run chunks of ``batch_size``.
+        ``drafts``: guessed new token ids per prompt, checked in one pass before decoding
+        (decoder-only greedy; elsewhere unused): faster where they are right, the same texts
+        whatever they are."""
         prompts = list(prompts)
         kw = dict(max_new_tokens=max_new_tokens, num_beams=num_beams, do_sample=False,
                   pad_token_id=self.tokenizer.pad_token_id, **gen_kwargs)
@@ -156,6 +160,6 @@ class CMTModel(CrossModel):
             state = _DecodeState(memory, self.positions(text.attention_mask))
             with self.adapter.inject(lambda hs: self.cmt(hs, *state.cmt_inputs(hs))[0]):
                 ids = self.adapter.generate(text.input_ids, text.attention_mask, on_rows=state, slots=batch_size,
-                                            on_finish=on_finish, **kw)
+                                            on_finish=on_finish, drafts=drafts, **kw)
         self.train(was_training)
         return [s.strip() for s in self.tokenizer.batch_decode(ids, skip_special_tokens=True)]

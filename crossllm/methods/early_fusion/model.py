@@ -153,9 +153,10 @@ class EarlyFusionModel(LoRAMixin, CrossModel):
     @torch.no_grad()
     def generate_text(self, prompts: Sequence[str], actions=None, max_new_tokens: int = 32,
                       num_beams: int = 1, batch_size: int | None = None,
-                      on_finish: Callable[[int], None] | None = None, **gen_kwargs) -> list[str]:
+                      on_finish: Callable[[int], None] | None = None,
+                      drafts: Sequence[Sequence[int]] | None = None, **gen_kwargs) -> list[str]:
         """Batched, KV-cached generation from the fused embeddings (HF's own loop), in chunks
-        of ``batch_size`` prompts if given."""
+        of ``batch_size`` prompts if given (``drafts`` unused: HF's loop checks none)."""
         prompts = list(prompts)
         if batch_size is not None and batch_size < len(prompts):
             return generate_in_chunks(self.generate_text, prompts, actions, batch_size, on_finish,
