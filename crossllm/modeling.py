@@ -145,6 +145,23 @@ class CrossModel(nn.Module):
             out[idx, :n] = h * attention_mask[idx, :n, None].to(h.dtype)
         return out
 
+    @torch.no_grad()
+    def lower_of_distinct(self, input_ids: Tensor, attention_mask: Tensor) -> Tensor:
+        """:meth:`lower_by_length` of a right-padded batch that runs each distinct row once:
+        evaluation batches repeat prompts (describe's is the same for every sample)."""
+        slot: dict[tuple[int, ...], int] = {}  # distinct row -> its index among the distinct rows
+        rows, which = [], []
+        for i, (row, n) in enumerate(zip(input_ids.tolist(), attention_mask.sum(1).tolist())):
+            key = tuple(row[:n])
+            if key not in slot:
+                slot[key] = len(rows)
+                rows.append(i)
+            which.append(slot[key])
+        if len(rows) == len(which):
+            return self.lower_by_length(input_ids, attention_mask)
+        rows_t = torch.tensor(rows, device=input_ids.device)
+        return self.lower_by_length(input_ids[rows_t], attention_mask[rows_t])[torch.tensor(which, device=input_ids.device)]
+
     def forward(self, text: TextBatch, action: ActionBatch, lower: Tensor | None = None,
                 logits: bool | str = True, joints: bool = True) -> "CrossOutput":
         """``logits``: True for all positions, False for none, ``"labelled"`` for the rows that
@@ -192,7 +209,9 @@ class CrossModel(nn.Module):
         self.eval()
         prompts = list(prompts)
         action = self.rest_action(len(prompts)) if actions is None else self.action_batch(actions)
-        out = self.forward(self.tokenize(prompts), action, logits=False)
+        text = self.tokenize(prompts)
+        out = self.forward(text, action, lower=self.lower_of_distinct(text.input_ids, text.attention_mask),
+                           logits=False)
         self.train(was_training)
         traj = torch.cat([action.first_joints[:, None], out.joints], dim=1).float().cpu().numpy()
         result = []
@@ -205,6 +224,11 @@ class CrossModel(nn.Module):
     def adapter_disabled(self) -> ContextManager[None]:
         """Inside, ``self.llm`` computes exactly the base LLM (the "unsplit" reference). Methods
         that adapt the LLM's own weights switch that off here; the others leave it untouched."""
+        return nullcontext()
+
+    def action_encodings_reused(self) -> ContextManager[None]:
+        """Inside, a method may keep the encodings of action batches it has met (evaluation
+        runs the same actions under many prompts; the weights do not change meanwhile)."""
         return nullcontext()
 
     def save_extra_files(self, directory: Path) -> None:

@@ -2,6 +2,7 @@
 in the action encoder and the CMT, the written-out decoder cell, a bf16 frozen LLM."""
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
@@ -68,6 +69,25 @@ def test_lower_in_length_chunks_equals_the_padded_batch(family, tiny_dir):
         got = m.lower_by_length(text.input_ids, text.attention_mask, max_tokens=budget)
         torch.testing.assert_close(got[valid], want[valid], atol=1e-5, rtol=1e-5)
         assert not got[~valid].any()
+
+
+@pytest.mark.parametrize("family", ["t5", "llama"])
+def test_lower_of_distinct_rows_runs_each_prompt_once(family, tiny_dir, monkeypatch):
+    """act()'s lower stack: repeated prompts (describe's is every sample's) run once, and
+    every row still gets its own states."""
+    m = CrossModel.from_pretrained(str(tiny_dir(family))).eval()
+    prompts = ["describe:", PROMPTS[1], "describe:", PROMPTS[1], "repeat action:", "describe:"]
+    text = m.tokenize(prompts)
+    want = m.lower(text.input_ids, text.attention_mask)
+    rows = []
+    real = m.lower
+    monkeypatch.setattr(m, "lower", lambda ids, mask: rows.append(len(ids)) or real(ids, mask))
+    got = m.lower_of_distinct(text.input_ids, text.attention_mask)
+    valid = text.attention_mask.bool()
+    torch.testing.assert_close(got[valid], want[valid], atol=1e-5, rtol=1e-5)
+    assert sum(rows) == 3, rows
+    traj = m.act(prompts)
+    assert all(np.allclose(traj[0], traj[i]) for i in (2, 5)) and not np.allclose(traj[0], traj[1])
 
 
 def test_a_warm_cache_never_runs_the_frozen_stack(tiny_dir, tmp_path, monkeypatch):

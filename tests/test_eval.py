@@ -295,6 +295,31 @@ def test_evaluation_generates_only_what_it_scores(fresh, monkeypatch):
     assert sum(n for n, _ in seen["execute"]) == 12
 
 
+def test_robustness_patterns_reuse_the_action_encodings_with_equal_metrics(fresh, monkeypatch):
+    """The 9 patterns and the baseline run the same samples' actions: inside an evaluation
+    each chunk is encoded once, and every number equals that of an evaluation that does not
+    reuse them (also when the kept encodings overflow their byte budget)."""
+    import contextlib
+
+    import crossllm.methods.cmt.model as cmt_model
+
+    model, ds = fresh
+    calls = []
+    real = model.action_encoder.forward
+    monkeypatch.setattr(model.action_encoder, "forward", lambda *a, **k: calls.append(1) or real(*a, **k))
+    kw = dict(split="test", signals=["execute"], robustness=True, batch_size=5, progress=False)
+    reused = evaluate(model, ds, **kw)
+    encoded = len(calls)
+    monkeypatch.setattr(cmt_model, "MEMO_BYTES", 1)  # every new batch evicts the one before
+    calls.clear()
+    assert evaluate(model, ds, **kw) == reused
+    evicted = len(calls)
+    monkeypatch.setattr(type(model), "action_encodings_reused", lambda self: contextlib.nullcontext())
+    calls.clear()
+    assert evaluate(model, ds, **kw) == reused
+    assert encoded * 4 <= len(calls) and encoded < evicted, (encoded, evicted, len(calls))
+
+
 def test_generation_stops_once_every_row_has_ended(fresh):
     """An LLM that says EOS at once: one decoder step per batch, not max_new_tokens."""
     model, ds = fresh

@@ -67,6 +67,10 @@ class Evaluator:
         self._unsplit: dict[str, tuple[list[str], list[list[int]]]] = {}
 
     def evaluate(self, model) -> CheckpointEval:
+        with model.action_encodings_reused():  # the same samples' actions under many prompts
+            return self._evaluate(model)
+
+    def _evaluate(self, model) -> CheckpointEval:
         self.task.model = model
         result = CheckpointEval({})
         scores = result.scores

@@ -126,7 +126,10 @@ def run_signal(model, task, signal: str, split: str, indices: list[int], batch_s
                                         drafts=None if guess is None else [guess[r] for r in ranked], **stop)
             for r, t in zip(ranked, texts):
                 outputs[r] = t
-        for rows in chunks(ranked, batch_size):
+        # trajectories in chunks of similar action length (the LSTMs step through the longest),
+        # the same chunks for every prompt variant of the same samples (their encodings are reused)
+        by_steps = sorted(range(n), key=lambda r: -int(full.action.lengths[r]))
+        for rows in chunks(by_steps, batch_size):
             batch_prompts = [prompts[r] for r in rows]
             for r, t in zip(rows, model.act(batch_prompts, actions=full.action.take(rows))):
                 predicted[r] = t.astype(np.float64)

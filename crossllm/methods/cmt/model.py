@@ -2,7 +2,10 @@
 stacks, plus the LSTM action encoder/decoder (CrossT5). The LLM itself is untouched."""
 from __future__ import annotations
 
-from typing import Callable, Sequence
+import hashlib
+from collections import OrderedDict
+from contextlib import contextmanager
+from typing import Callable, Iterator, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -62,6 +65,17 @@ class _DecodeState:
         return self.positions, self.memory
 
 
+# At most this many bytes of action memories kept by ``action_encodings_reused`` (SmolLM2's
+# CMT: about 8 MB per evaluation chunk of 48 samples, 60 MB for all 360 of a generation call).
+MEMO_BYTES = 1 << 29
+
+
+def _nbytes(memory: ActionMemory | None) -> int:
+    if memory is None:
+        return 0
+    return sum(t.numel() * t.element_size() for t in memory.keys + memory.values) + _nbytes(memory.baseline)
+
+
 class CMTModel(CrossModel):
     def _build_modules(self) -> None:
         a, c = self.config.action, self.config.cmt
@@ -80,7 +94,34 @@ class CMTModel(CrossModel):
             return torch.arange(attention_mask.shape[1], device=attention_mask.device).expand_as(attention_mask)
         return self.adapter.positions(attention_mask)
 
+    @contextmanager
+    def action_encodings_reused(self) -> Iterator[None]:
+        """Inside, without gradients, an action batch met before gets the memory computed
+        then: evaluation runs the same samples' actions under many prompts (execute's 9
+        robustness patterns) and the LSTM encoder is a chain of sequential steps. The
+        weights must not change inside."""
+        self._memo: OrderedDict[bytes, ActionMemory] | None = OrderedDict()
+        try:
+            yield
+        finally:
+            self._memo = None
+
     def action_memory(self, action: ActionBatch) -> ActionMemory:
+        memo = getattr(self, "_memo", None)
+        if memo is None or torch.is_grad_enabled():
+            return self._action_memory(action)
+        key = hashlib.blake2b(str(tuple(action.features.shape)).encode()
+                              + action.features.detach().cpu().contiguous().numpy().tobytes()
+                              + action.lengths.cpu().numpy().tobytes(), digest_size=16).digest()
+        if key in memo:
+            memo.move_to_end(key)
+            return memo[key]
+        memory = memo[key] = self._action_memory(action)
+        while len(memo) > 1 and sum(_nbytes(m) for m in memo.values()) > MEMO_BYTES:
+            memo.popitem(last=False)  # least recently used first
+        return memory
+
+    def _action_memory(self, action: ActionBatch) -> ActionMemory:
         if not self.config.cmt.null_baseline:
             return self.cmt.memory(self.action_encoder(action.features, action.lengths), action.mask)
         # the baseline: the "no action" input of each length in the batch, one row per length,
