@@ -5,9 +5,11 @@ traceback; we probe the hub once with a short timeout and fail with a clear mess
 """
 from __future__ import annotations
 
+import copy
 import hashlib
 import importlib
 import importlib.util
+import json
 import os
 import socket
 from dataclasses import dataclass
@@ -165,6 +167,61 @@ def _refuse_pickled_weights(resolved: ResolvedLLM) -> None:
             f"AutoModel.from_pretrained(dir).save_pretrained(dir, safe_serialization=True)")
 
 
+# A GGUF file is parsed, de-quantised and renamed into HF's tensors at every load (SmolLM2:
+# 33 s of a 35 s checkpoint load on 2 cores). The result is kept once as a local HF directory
+# (safetensors, config, tokenizer) named by the file's path, size and time, the dtype and
+# transformers' version; later loads read that directory instead (a few seconds). Off with
+# CROSSLLM_GGUF_CACHE=0.
+ENV_GGUF_CACHE = "CROSSLLM_GGUF_CACHE"
+CONVERTED_MARK = "crossllm-converted.json"
+
+
+def _converted_dir(resolved: ResolvedLLM, dtype: str) -> Path | None:
+    if not resolved.gguf_file or os.environ.get(ENV_GGUF_CACHE, "1") == "0":
+        return None
+    import transformers
+
+    f = Path(resolved.path, resolved.gguf_file).resolve()
+    try:
+        st = f.stat()
+    except OSError:
+        return None  # loading reports the missing file
+    key = json.dumps({"file": str(f), "size": st.st_size, "mtime_ns": st.st_mtime_ns, "dtype": dtype,
+                      "transformers": transformers.__version__}, sort_keys=True)
+    return default_cache_dir() / "gguf" / f"{f.stem}-{hashlib.sha256(key.encode()).hexdigest()[:16]}"
+
+
+def _keep_converted(directory: Path, model, tokenizer) -> None:
+    """Write the model converted from a GGUF file where ``_converted_dir`` looks (atomically:
+    a directory without the mark is never read). A cache that cannot be written only costs time."""
+    from .checkpoint import write_atomic_dir
+
+    from safetensors.torch import save_file
+
+    def write(tmp: Path) -> None:
+        # HF refuses save_pretrained on a model loaded from GGUF (it counts as quantised): the
+        # config without that mark, the generation config, and each tensor once (tied ones,
+        # such as the LM head, under their first name: the input embedding HF ties them to)
+        config = copy.deepcopy(model.config)
+        if hasattr(config, "quantization_config"):
+            del config.quantization_config
+        config.save_pretrained(tmp)
+        model.generation_config.save_pretrained(tmp)
+        seen, tensors = set(), {}
+        for name, t in model.state_dict().items():
+            if t.data_ptr() not in seen:
+                seen.add(t.data_ptr())
+                tensors[name] = t.detach().contiguous()
+        save_file(tensors, str(tmp / "model.safetensors"), metadata={"format": "pt"})
+        tokenizer.save_pretrained(tmp)
+        (tmp / CONVERTED_MARK).write_text(json.dumps({"from_gguf": True}), encoding="utf-8")
+
+    try:
+        write_atomic_dir(directory, write)
+    except OSError:
+        pass
+
+
 def load_llm(name_or_path: str, revision: str | None = None, dtype: str = "float32"):
     """Return ``(model, tokenizer, resolved)``; the model is in eval mode and frozen."""
     from transformers import AutoConfig, AutoModelForCausalLM, AutoModelForSeq2SeqLM, AutoTokenizer
@@ -180,14 +237,18 @@ def load_llm(name_or_path: str, revision: str | None = None, dtype: str = "float
         except OSError:
             if not _hub_reachable():
                 raise _offline_error(name_or_path) from None
+    converted = _converted_dir(resolved, dtype)
+    source = resolved
+    if converted is not None and (converted / CONVERTED_MARK).is_file():
+        source = ResolvedLLM(str(converted))  # the GGUF's tensors, already converted (below)
     try:
-        kw = {"gguf_file": resolved.gguf_file} if resolved.gguf_file else {}
-        config = AutoConfig.from_pretrained(resolved.path, revision=revision, local_files_only=local_only, **kw)
+        kw = {"gguf_file": source.gguf_file} if source.gguf_file else {}
+        config = AutoConfig.from_pretrained(source.path, revision=revision, local_files_only=local_only, **kw)
         cls = AutoModelForSeq2SeqLM if getattr(config, "is_encoder_decoder", False) else AutoModelForCausalLM
         # safetensors only: transformers would otherwise torch.load a pytorch_model.bin (a pickle)
-        safe = {} if resolved.gguf_file else {"use_safetensors": True}
-        model = _load(cls, resolved, revision, local_only, dtype=DTYPES[dtype], **safe)
-        tokenizer = _load(AutoTokenizer, resolved, revision, local_only)
+        safe = {} if source.gguf_file else {"use_safetensors": True}
+        model = _load(cls, source, revision, local_only, dtype=DTYPES[dtype], **safe)
+        tokenizer = _load(AutoTokenizer, source, revision, local_only)
     except OSError as e:
         raise ModelLoadError(f"could not load model {name_or_path!r}: {e}") from None
     except ValueError as e:
@@ -195,6 +256,8 @@ def load_llm(name_or_path: str, revision: str | None = None, dtype: str = "float
     except SafetensorError as e:  # e.g. a pickle renamed to model.safetensors: refused, never run
         raise ModelLoadError(f"could not load model {name_or_path!r}: its .safetensors weights are not valid "
                              f"safetensors ({e})") from None
+    if converted is not None and source is resolved:
+        _keep_converted(converted, model, tokenizer)
     if tokenizer.pad_token_id is None:
         # decoder-only LMs often ship without a pad token; EOS is the usual stand-in
         tokenizer.pad_token = tokenizer.eos_token

@@ -143,3 +143,37 @@ def test_cli_info_on_the_alias_prints_split_range_and_parameter_counts(smol):
     assert printed == smol.parameter_report()
     assert printed["llm"] == {"trainable": 0, "frozen": 134_515_008}
     assert printed["total"]["trainable"] == sum(p.numel() for p in smol.parameters() if p.requires_grad) > 0
+
+
+def test_a_converted_gguf_loads_the_same_model_and_tokenizer(gguf_path, tmp_path, monkeypatch):
+    """The first load keeps the GGUF's converted tensors as a local HF directory; the next
+    load reads that directory (no GGUF parse) and gives the same weights, tokenizer, chat
+    template, generation config and greedy text."""
+    import transformers.modeling_gguf_pytorch_utils as gguf_utils
+
+    from crossllm.loading import CONVERTED_MARK, load_llm
+
+    monkeypatch.setenv("CROSSLLM_CACHE", str(tmp_path))
+    first, tok1, res1 = load_llm(str(gguf_path))
+    kept = list((tmp_path / "gguf").glob(f"*/{CONVERTED_MARK}"))
+    assert len(kept) == 1
+    monkeypatch.setattr(gguf_utils, "load_gguf_checkpoint",
+                        lambda *a, **k: pytest.fail("the converted directory should have been read"))
+    second, tok2, res2 = load_llm(str(gguf_path))
+    assert res1 == res2 and res2.gguf_file == gguf_path.name  # checkpoints still name the GGUF file
+    a, b = first.state_dict(), second.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert second.get_output_embeddings().weight.data_ptr() == second.get_input_embeddings().weight.data_ptr()
+    chat = [{"role": "user", "content": "Translate English to German: The house is small."}]
+    assert tok1.apply_chat_template(chat, tokenize=False) == tok2.apply_chat_template(chat, tokenize=False)
+    assert tok1(PROMPTS)["input_ids"] == tok2(PROMPTS)["input_ids"]
+    assert (tok1.eos_token_id, tok1.pad_token_id) == (tok2.eos_token_id, tok2.pad_token_id)
+    assert first.generation_config.to_dict() == second.generation_config.to_dict()
+    text = tok1(PROMPTS[:2], return_tensors="pt", padding=True, padding_side="left")
+    with torch.no_grad():
+        outs = [m.generate(**text, max_new_tokens=6, do_sample=False, pad_token_id=tok1.pad_token_id)
+                for m in (first, second)]
+    assert torch.equal(*outs)
+    monkeypatch.setenv("CROSSLLM_GGUF_CACHE", "0")  # off: the GGUF is parsed again
+    with pytest.raises(pytest.fail.Exception, match="converted directory"):
+        load_llm(str(gguf_path))
