@@ -15,6 +15,7 @@ import copy
 import dataclasses
 import importlib.util
 import re
+import shutil
 from pathlib import Path
 
 import pytest
@@ -177,3 +178,4 @@ def test_a_converted_gguf_loads_the_same_model_and_tokenizer(gguf_path, tmp_path
     monkeypatch.setenv("CROSSLLM_GGUF_CACHE", "0")  # off: the GGUF is parsed again
     with pytest.raises(pytest.fail.Exception, match="converted directory"):
         load_llm(str(gguf_path))
+    shutil.rmtree(tmp_path / "gguf")  # 517 MB: pytest keeps its last runs' temporary directories
