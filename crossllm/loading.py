@@ -169,9 +169,9 @@ def _refuse_pickled_weights(resolved: ResolvedLLM) -> None:
 
 # A GGUF file is parsed, de-quantised and renamed into HF's tensors at every load (SmolLM2:
 # 33 s of a 35 s checkpoint load on 2 cores). The result is kept once as a local HF directory
-# (safetensors, config, tokenizer) named by the file's path, size and time, the dtype and
-# transformers' version; later loads read that directory instead (a few seconds). Off with
-# CROSSLLM_GGUF_CACHE=0.
+# (safetensors, config, tokenizer) named by a hash of the file's bytes (0.3 s for SmolLM2's 98 MB),
+# the dtype and transformers' version; later loads read that directory instead (a few
+# seconds). Off with CROSSLLM_GGUF_CACHE=0.
 ENV_GGUF_CACHE = "CROSSLLM_GGUF_CACHE"
 CONVERTED_MARK = "crossllm-converted.json"
 
@@ -182,12 +182,12 @@ def _converted_dir(resolved: ResolvedLLM, dtype: str) -> Path | None:
     import transformers
 
     f = Path(resolved.path, resolved.gguf_file).resolve()
-    try:
-        st = f.stat()
+    try:  # the bytes, not the path: every virtual environment holding the same file shares one copy
+        with open(f, "rb") as fh:
+            digest = hashlib.file_digest(fh, "blake2b").hexdigest()[:32]
     except OSError:
         return None  # loading reports the missing file
-    key = json.dumps({"file": str(f), "size": st.st_size, "mtime_ns": st.st_mtime_ns, "dtype": dtype,
-                      "transformers": transformers.__version__}, sort_keys=True)
+    key = json.dumps({"gguf": digest, "dtype": dtype, "transformers": transformers.__version__}, sort_keys=True)
     return default_cache_dir() / "gguf" / f"{f.stem}-{hashlib.sha256(key.encode()).hexdigest()[:16]}"
 
 
