@@ -194,9 +194,9 @@ def _converted_dir(resolved: ResolvedLLM, dtype: str) -> Path | None:
 def _keep_converted(directory: Path, model, tokenizer) -> None:
     """Write the model converted from a GGUF file where ``_converted_dir`` looks (atomically:
     a directory without the mark is never read). A cache that cannot be written only costs time."""
-    from .checkpoint import write_atomic_dir
-
     from safetensors.torch import save_file
+
+    from .checkpoint import write_atomic_dir
 
     def write(tmp: Path) -> None:
         # HF refuses save_pretrained on a model loaded from GGUF (it counts as quantised): the

@@ -14,6 +14,7 @@ fixed draft (HF's assisted generation makes the same test on an assistant model'
 """
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Sequence
 
 import torch
@@ -78,10 +79,11 @@ def verify_drafts(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, pos
     start = 0
     while start < len(order):
         width = lengths[order[start]] + len(guesses[order[start]])  # sorted: the chunk's longest
-        keep = 1 + max(len(guesses[r]) for r in order[start:start + max(1, max_tokens // width)])
-        rows = order[start:start + max(1, min(max_tokens // width, max_logits // (keep * vocab)))]
+        rows = order[start:start + max(1, max_tokens // width)]
+        longest = 1 + max(len(guesses[r]) for r in rows)
+        rows = rows[:max(1, max_logits // (longest * vocab))]
         start += len(rows)
-        keep = 1 + max(len(guesses[r]) for r in rows)
+        keep = 1 + max(len(guesses[r]) for r in rows)  # the positions HF hands to the head
         ids, mask, pos = append_tokens(input_ids, attention_mask, positions, rows, [guesses[r] for r in rows],
                                        pad_token_id)
         if on_rows is not None:
@@ -99,8 +101,7 @@ def verify_drafts(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, pos
             if handle is not None:
                 handle.remove()
         flat = (logits if handle is not None else logits[wanted]).argmax(-1).tolist()
-        offsets = [sum(sizes[:i]) for i in range(len(sizes))]
-        for off, size, r in zip(offsets, sizes, rows):
+        for off, size, r in zip(itertools.accumulate(sizes, initial=0), sizes, rows):
             guess = guesses[r]
             argmax = flat[off:off + size]  # argmax[t]: the token after the guess's first t
             k = 0

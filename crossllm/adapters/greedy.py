@@ -225,25 +225,20 @@ def _drafted(llm, input_ids, attention_mask, positions, max_new_tokens, pad_toke
     open_rows = [r for r, toks in enumerate(confirmed) if not ended(toks, max_new_tokens, eos)]
     if on_finish is not None and len(confirmed) > len(open_rows):
         on_finish(len(confirmed) - len(open_rows))
-    out = input_ids.new_full((input_ids.shape[0], max_new_tokens), pad_token_id)
-    for r, toks in enumerate(confirmed):
-        out[r, :len(toks)] = torch.as_tensor(toks, dtype=out.dtype)
     if open_rows:
         tails = [confirmed[r] for r in open_rows]
         ids, mask, pos = append_tokens(input_ids, attention_mask, positions, open_rows, tails, pad_token_id)
         index = torch.tensor(open_rows, dtype=torch.long, device=input_ids.device)
         hook = None if on_rows is None else (lambda rows, p: on_rows(index[rows], p))
-        # one budget for all (the largest left); a row's tokens past its own are cut off below
+        # one budget for all (the largest left); a row's tokens past its own are cut off here
         rest = greedy_generate(llm, ids, mask, pos, max_new_tokens - min(len(t) for t in tails), pad_token_id,
-                               eos_token_ids, hook, slots, on_finish)
-        for i, (r, tail) in enumerate(zip(open_rows, tails)):
-            more = rest[i, :max_new_tokens - len(tail)]
-            out[r, len(tail):len(tail) + more.shape[0]] = more
-    written = [len(t) for t in confirmed]
-    for i, r in enumerate(open_rows):
-        row = out[r].tolist()
-        written[r] = len(clip(row, max_new_tokens, eos)) if any(t in eos for t in row) else max_new_tokens
-    return out[:, :max(written)]
+                               eos_token_ids, hook, slots, on_finish).tolist()
+        for r, tail, more in zip(open_rows, tails, rest):
+            confirmed[r] = tail + clip(more, max_new_tokens - len(tail), eos)
+    out = input_ids.new_full((input_ids.shape[0], max(len(t) for t in confirmed)), pad_token_id)
+    for r, toks in enumerate(confirmed):
+        out[r, :len(toks)] = torch.as_tensor(toks, dtype=out.dtype)
+    return out
 
 
 class _SlotDecoder:
