@@ -1,0 +1,59 @@
+"""benchmarks/step_profile.py attributes a training step's forward and backward time to the
+model's parts (the docs' step-composition tables come from it)."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from crossllm.config import load_config
+from crossllm.train import Trainer
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import step_profile  # noqa: E402
+
+
+def _trainer(model_dir, out) -> Trainer:
+    cfg = load_config(None, [f"model.llm={model_dir}", "data.source=synthetic", "train.batch_size=8",
+                             f"out={out}", "train.device=cpu", "model.action.hidden=32", "model.cmt.ff=64"])
+    return Trainer(cfg, progress=False)
+
+
+@pytest.mark.parametrize("family", ["t5", "llama"])
+def test_every_part_gets_its_forward_and_backward(family, tiny_dir, tmp_path):
+    trainer = _trainer(tiny_dir(family), tmp_path / "run")
+    step_profile.label_parts(trainer)
+    result = step_profile.profile_signal(trainer, "describe", warmup=1, steps=2)
+    parts = {row["part"]: row for row in result["parts"]}
+    assert set(parts) == set(step_profile.PARTS)
+    # every trained part runs both ways; a backward node sent to the wrong part (or to
+    # "other") would leave one of these at zero
+    for name in ("action encoder", "CMT", "action decoder", "upper stack"):
+        assert parts[name]["forward_ms"] > 0 and parts[name]["backward_ms"] > 0, (name, parts[name])
+    if family == "llama":  # the decoder-only head is its own part (T5's is inside HF's decoder call)
+        assert parts["LM head"]["forward_ms"] > 0 and parts["LM head"]["backward_ms"] > 0
+    assert parts["optimizer"]["forward_ms"] > 0 and parts["optimizer"]["backward_ms"] == 0
+    assert sum(r["share"] for r in result["parts"]) == pytest.approx(1.0)
+    assert parts["other"]["share"] < 0.5  # nearly everything lands in a named part
+    assert result["profiled_s_per_step"] > 0 and result["s_per_step"] > 0
+
+
+def test_an_op_without_a_node_does_not_take_the_next_nodes_backward():
+    """detach_ and views report the sequence number the next node gets: that node's backward
+    belongs to the op that made it (the large product, not the small layer's detach)."""
+    lin = torch.nn.Linear(256, 256)
+    big = torch.randn(256, 8192, requires_grad=True)
+    x = torch.randn(64, 256)
+    with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
+        with torch.profiler.record_function(step_profile.LABEL + "CMT"):
+            y = lin(x)
+            y.detach().detach_()
+        with torch.profiler.record_function(step_profile.LABEL + "action encoder"):
+            z = y @ big
+        z.sum().backward()
+    parts = step_profile.attribute(prof.events())
+    assert parts["CMT"]["backward"] > 0
+    # the product's backward (two 64 x 256 x 8192 products) is far larger than the layer's
+    assert parts["action encoder"]["backward"] > 3 * parts["CMT"]["backward"], parts
