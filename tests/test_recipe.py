@@ -24,12 +24,21 @@ def _real_action(model, batch: int, seed: int = 0):
     return act
 
 
-@pytest.mark.parametrize("family", ["llama", "gpt2", "t5", "bart"])
-def test_labelled_logits_give_the_full_path_loss_and_gradients(tiny_dir, family):
+@pytest.mark.parametrize("family", ["llama", "mistral", "qwen2", "gpt2", "gemma2", "gemma3_text", "t5", "bart"])
+def test_labelled_logits_give_the_full_path_loss_and_gradients(tiny_dir, family, monkeypatch):
+    """Decoder-only, the labelled path also runs the upper stack packed (no padding; every
+    family's mask, sliding windows of 4 tokens included): the full path is the padded one."""
     m = _model(tiny_dir, family)
-    text = m.tokenize(["describe:", "execute: push the red cube now"], ["push the red cube", ""])
-    act = _real_action(m, 2)
+    # the third row's labels start 2 tokens after a long row: within a 4-token window of it,
+    # were attention to cross sequences
+    text = m.tokenize(["describe:", "execute: push the red cube now", "a"], ["push the red cube", "", "push red"])
+    act = _real_action(m, 3)
+    packed = []
+    if not m.is_encoder_decoder:
+        plain = type(m.adapter)._packed_upper
+        monkeypatch.setattr(type(m.adapter), "_packed_upper", lambda self, *a: packed.append(1) or plain(self, *a))
     full, rows = m(text, act, logits=True), m(text, act, logits="labelled")
+    assert len(packed) == (0 if m.is_encoder_decoder else 1)
     enc_dec = m.is_encoder_decoder
     labelled = text.labels if enc_dec else text.labels[:, 1:]  # decoder-only: position t predicts t+1
     assert rows.logits.shape[0] == int((labelled != -100).sum()) < full.logits.shape[0] * full.logits.shape[1]

@@ -19,6 +19,11 @@ from ..errors import ConfigError
 from ..registry import Registry
 from .greedy import eos_ids, greedy_generate, plain_greedy
 
+# A training batch's upper stack runs packed (one row, no padding) up to this many valid
+# tokens: the packed attention is one (N, N) block, so past a few thousand tokens (an
+# evaluation's 64-sample loss batches) the padded per-row path is the cheaper one.
+PACK_TOKENS = 1024
+
 ADAPTERS: Registry[type["SplitAdapter"]] = Registry(
     "model family",
     "To add one, write a SplitAdapter subclass in crossllm/adapters/<family>.py and decorate it with "
@@ -230,12 +235,28 @@ class DecoderOnlyAdapter(SplitAdapter):
     def upper_logits(self, hidden: Tensor, attention_mask: Tensor, rows: Tensor | None = None) -> Tensor:
         """Logits (B, L, V), or (N, V) at the N positions where the (B, L) bool ``rows`` is set:
         the head is the largest matmul of a small decoder-only model (SmolLM2: 49k x 576),
-        and training reads it only where a label is."""
+        and training reads it only where a label is. With ``rows``, a padded batch of at most
+        ``PACK_TOKENS`` valid tokens runs packed (``_packed_upper``)."""
         pos = self.positions(attention_mask)
+        valid = attention_mask.bool()
+        if rows is not None and not bool(valid.all()) and int(valid.sum()) <= PACK_TOKENS \
+                and not bool((rows & ~valid).any()):
+            return self.head(self._packed_upper(hidden[valid][None], pos[valid][None])[0][rows[valid]])
         ctx = self.block_context(hidden, attention_mask, pos)
         for i in range(self.split, self.num_blocks):
             hidden = self.run_block(i, hidden, ctx)
         return self.head(hidden if rows is None else hidden[rows])
+
+    def _packed_upper(self, hidden: Tensor, positions: Tensor) -> Tensor:
+        """The blocks above the split on one row holding every sequence's valid tokens back to
+        back, (1, N, H). Each sequence's positions start at 0, which is how HF's mask functions
+        recognise packed sequences (no 2D mask): attention stays within each sequence, causal
+        and, where a block slides, windowed. Nothing is computed for padding, a quarter of a
+        describe batch's upper-stack work (docs/benchmarks.md)."""
+        ctx = self.block_context(hidden, None, positions)
+        for i in range(self.split, self.num_blocks):
+            hidden = self.run_block(i, hidden, ctx)
+        return hidden
 
     @contextmanager
     def inject(self, fn: Callable[[Tensor], Tensor]) -> Iterator[None]:
