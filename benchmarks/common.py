@@ -179,3 +179,18 @@ def write_json(path: str | Path, data: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(data, indent=2) + "\n")
     print(f"wrote {path}")
+
+
+def timed_steps(trainer, signal: str, steps: int, warmup: int = 1) -> tuple[list[float], list[float]]:
+    """Wall and CPU seconds of ``steps`` ``train_step`` calls drawing only ``signal``, after
+    ``warmup`` untimed ones (allocator, lazy init). The trainer keeps drawing only it."""
+    trainer.probs = {s: float(s == signal) for s in trainer.signals}
+    for _ in range(warmup):
+        trainer.train_step()
+    wall, cpu = [], []
+    for _ in range(steps):
+        c0, t0 = time.process_time(), time.perf_counter()
+        trainer.train_step()
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return wall, cpu

@@ -20,13 +20,12 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import torch  # noqa: E402
-from common import machine, matmul_rate, write_json  # noqa: E402
+from common import machine, matmul_rate, timed_steps, write_json  # noqa: E402
 from train_throughput import prefill  # noqa: E402
 
 LABEL = "part:"
@@ -100,15 +99,7 @@ def attribute(events) -> dict[str, dict[str, float]]:
 
 
 def profile_signal(trainer, signal: str, warmup: int, steps: int) -> dict:
-    trainer.probs = {s: float(s == signal) for s in trainer.signals}  # draw only this signal
-    for _ in range(warmup):
-        trainer.train_step()
-    wall, cpu = [], []
-    for _ in range(steps):
-        c0, t0 = time.process_time(), time.perf_counter()
-        trainer.train_step()
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
+    wall, cpu = timed_steps(trainer, signal, steps, warmup)
     with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
         for _ in range(steps):
             trainer.train_step()

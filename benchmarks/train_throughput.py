@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import torch  # noqa: E402
 from common import (FlopCount, load_data, machine, matmul_rate, median, model_dirs, peak_memory,  # noqa: E402
-                    print_table, write_json)
+                    print_table, timed_steps, write_json)
 
 
 def prefill(trainer) -> float:
@@ -49,14 +49,7 @@ def prefill(trainer) -> float:
 
 
 def time_signal(trainer, signal: str, steps: int) -> dict:
-    trainer.probs = {s: float(s == signal) for s in trainer.signals}  # draw only this signal
-    trainer.train_step()  # warm-up (allocator, lazy init)
-    wall, cpu = [], []
-    for _ in range(steps):
-        c0, t0 = time.process_time(), time.perf_counter()
-        trainer.train_step()
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
+    wall, cpu = timed_steps(trainer, signal, steps)
     with FlopCount() as fc:
         trainer.train_step()
     return {"s_per_step": median(wall), "s_per_step_min": min(wall), "cpu_s_per_step": median(cpu),
