@@ -19,9 +19,9 @@ from ..errors import ConfigError
 from ..registry import Registry
 from .greedy import eos_ids, greedy_generate, plain_greedy
 
-# A training batch's upper stack runs packed (one row, no padding) up to this many valid
-# tokens: the packed attention is one (N, N) block, so past a few thousand tokens (an
-# evaluation's 64-sample loss batches) the padded per-row path is the cheaper one.
+# A labelled batch's upper stack runs packed (one row, no padding) up to this many valid
+# tokens. The packed attention is one (N, N) block: a training batch of SmolLM2 has 64-190
+# tokens, but past a few thousand the block would cost more than the padding it saves.
 PACK_TOKENS = 1024
 
 ADAPTERS: Registry[type["SplitAdapter"]] = Registry(
