@@ -179,3 +179,32 @@ def test_a_converted_gguf_loads_the_same_model_and_tokenizer(gguf_path, tmp_path
     with pytest.raises(pytest.fail.Exception, match="converted directory"):
         load_llm(str(gguf_path))
     shutil.rmtree(tmp_path / "gguf")  # 517 MB: pytest keeps its last runs' temporary directories
+
+
+def test_packed_upper_stack_gives_the_padded_loss_and_gradients(smol, monkeypatch):
+    """Training runs the blocks above the split packed (no padding): on the real model the
+    labelled loss and the gradients into the CMT equal the padded path's."""
+    import crossllm.adapters.base as base
+    from crossllm.tasks.base import language_ce
+
+    text = smol.tokenize(["describe:", "execute: push the red cube now please", "repeat language: pull blue slowly"],
+                         ["push red slowly", "", "pull blue slowly"])
+    act = smol.rest_action(3)
+    act.features[:, :, :30] = torch.rand(act.features[:, :, :30].shape, generator=torch.Generator().manual_seed(0))
+    params = [smol.cmt.residual.weight]  # W (zero at rest): its gradient is the upper stack's backward at the split
+    packed = []
+    plain = type(smol.adapter)._packed_upper
+    monkeypatch.setattr(type(smol.adapter), "_packed_upper", lambda self, *a: packed.append(1) or plain(self, *a))
+
+    def loss_and_grads():
+        out = smol(text, act, logits="labelled")
+        loss = language_ce(out.logits, text.labels, False, out.logit_labels)
+        return loss, torch.autograd.grad(loss, params)
+
+    a = loss_and_grads()
+    monkeypatch.setattr(base, "PACK_TOKENS", 0)  # every batch padded
+    b = loss_and_grads()
+    assert len(packed) == 1
+    torch.testing.assert_close(a[0], b[0], rtol=1e-5, atol=0)
+    for ga, gb in zip(a[1], b[1]):
+        assert gb.abs().max() > 0 and (ga - gb).abs().max() <= 1e-4 * gb.abs().max()
