@@ -57,41 +57,40 @@ def label_parts(trainer) -> None:
     _label(trainer.task, "loss", "loss")
 
 
-def _part_of(event) -> str | None:
+def _place(event) -> tuple[str | None, bool]:
+    """(the innermost labelled part ``event`` ran in, whether it ran inside a backward node)."""
+    part = None
     while event is not None:
-        if event.name.startswith(LABEL):
-            return event.name[len(LABEL):]
-        if event.name.startswith("Optimizer.step"):
-            return "optimizer"
+        if event.name.startswith(BACKWARD):
+            return part, True
+        if part is None and event.name.startswith(LABEL):
+            part = event.name[len(LABEL):]
+        elif part is None and event.name.startswith("Optimizer.step"):
+            part = "optimizer"
         event = event.cpu_parent
-    return None
+    return part, False
 
 
 def attribute(events) -> dict[str, dict[str, float]]:
     """Microseconds per part: {"forward": ..., "backward": ...} (module doc)."""
     out = {p: {"forward": 0.0, "backward": 0.0} for p in PARTS}
-    by_sequence: dict[tuple[int, int], str] = {}  # (thread, sequence number) of a forward op -> its part
-    started: dict[tuple[int, int], float] = {}
+    # (thread, sequence number) of a forward op -> (its start, its part). An op that creates no
+    # autograd node (detach_, views) reports the number the next node will get: of the ops
+    # sharing a number, the last one to start made the node.
+    maker: dict[tuple[int, int], tuple[float, str]] = {}
     for e in events:
         if e.name.startswith(LABEL) or e.name.startswith(BACKWARD):
             continue
-        part = _part_of(e)
-        inside_backward = False
-        parent = e.cpu_parent
-        while parent is not None and not inside_backward:
-            inside_backward = parent.name.startswith(BACKWARD)
-            parent = parent.cpu_parent
+        part, inside_backward = _place(e)
         if inside_backward:
             continue  # counted with its node below
-        # an op that creates no autograd node (detach_, views) reports the sequence number the
-        # next node will get: of the ops sharing a number, the last one to start made the node
         key = (e.thread, e.sequence_nr)
-        if e.sequence_nr >= 0 and part is not None and (key not in started or e.time_range.start >= started[key]):
-            started[key], by_sequence[key] = e.time_range.start, part
+        if e.sequence_nr >= 0 and part is not None and e.time_range.start >= maker.get(key, (-1.0, ""))[0]:
+            maker[key] = (e.time_range.start, part)
         out[part or "other"]["forward"] += e.self_cpu_time_total
     for e in events:
         if e.name.startswith(BACKWARD):
-            part = by_sequence.get((e.fwd_thread, e.sequence_nr), "other")
+            part = maker.get((e.fwd_thread, e.sequence_nr), (0.0, "other"))[1]
             # the node's own ops: its total minus nested nodes (reentrant calls) is its self share
             nested = sum(c.cpu_time_total for c in e.cpu_children if c.name.startswith(BACKWARD))
             out[part]["backward"] += e.cpu_time_total - nested
