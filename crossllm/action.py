@@ -96,11 +96,14 @@ class ActionEncoder(nn.Module):
             first = torch.full((len(unique),), b, dtype=torch.long, device=features.device)
             first = first.scatter_reduce(0, inverse, torch.arange(b, device=features.device), "amin")
             return self.forward(features[first], lengths[first])[inverse]
-        out = features.new_zeros(b, t, self.output_size)
+        out = None
         for rows in _length_groups(lengths.tolist()):
             idx = torch.tensor(rows, device=features.device)
             n = int(lengths[idx].max())
-            out = out.index_put((idx,), F.pad(self._encode(features[idx, :n], lengths[idx]), (0, 0, 0, t - n)))
+            part = F.pad(self._encode(features[idx, :n], lengths[idx]), (0, 0, 0, t - n))
+            if out is None:  # the LSTM's dtype, not the input's: bf16 under autocast
+                out = part.new_zeros(b, t, self.output_size)
+            out = out.index_put((idx,), part)
         return out  # (B, T, 2H), zeros at padded steps
 
     def _encode(self, features: Tensor, lengths: Tensor) -> Tensor:

@@ -183,6 +183,8 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
             raise ConfigError(f"{where}: expected a finite number, got {value!r}")
         return float(value)
     if tp is str:
+        if value is False:  # YAML 1.1 reads a bare no (train.mixed_precision: no) as false
+            return "no"
         if not isinstance(value, str):
             raise ConfigError(f"{where}: expected a string, got {value!r}")
         return value

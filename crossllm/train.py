@@ -101,6 +101,18 @@ def _lr_factor(cfg, step: int, total: int) -> float:
     return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
 
 
+def _fresh_accelerator_state(mixed_precision: str) -> None:
+    """accelerate keeps one AcceleratorState per process and refuses a second Accelerator with
+    another mixed precision ("restart your runtime"). A single process (a notebook or script
+    that trains fp32, then bf16) gets a fresh one; several processes keep theirs, whose setting
+    came from the launcher and is the same on every rank."""
+    from accelerate.state import AcceleratorState, PartialState
+
+    state = AcceleratorState._shared_state
+    if state and state.get("_mixed_precision") != mixed_precision and PartialState().num_processes == 1:
+        AcceleratorState._reset_state()
+
+
 class Trainer:
     def __init__(self, cfg: RunConfig, dataset=None, model=None, progress: bool = True):
         from accelerate import Accelerator, DistributedDataParallelKwargs
@@ -114,6 +126,7 @@ class Trainer:
         ddp = DistributedDataParallelKwargs(find_unused_parameters=unused)
         # TensorBoard scalars go through accelerate's tracker, into <out>/tensorboard (_Logger).
         # tensorboard is optional: asked for without it, accelerate would warn on every run
+        _fresh_accelerator_state(tc.mixed_precision)
         self.accelerator = Accelerator(cpu=tc.device == "cpu", mixed_precision=tc.mixed_precision,
                                        kwargs_handlers=[ddp], project_dir=str(self.out),
                                        log_with="tensorboard" if is_tensorboard_available() else None)

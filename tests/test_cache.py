@@ -219,3 +219,28 @@ def test_generation_stops_when_every_sequence_has_ended(tiny_dir):
         assert len(steps) == 1
     finally:
         handle.remove()
+
+
+@pytest.mark.parametrize("family", ["t5", "llama"])
+def test_bf16_autocast_trains_every_signal_like_fp32(family, tiny_dir, tmp_path):
+    """train.mixed_precision=bf16 (accelerate's autocast; on a CPU with native bf16 products
+    the frozen LLM and the LSTMs run several times faster): every signal's step runs, the
+    weights and AdamW stay fp32, and the loss is the fp32 loss to bf16 precision."""
+    losses = {}
+    for mp in ("no", "bf16"):
+        torch.manual_seed(0)
+        trainer = Trainer(_cfg(tiny_dir(family), tmp_path / mp, f"train.mixed_precision={mp}",
+                               "model.cmt.dropout=0.0"), progress=False)
+        m = trainer.model
+        for signal in trainer.signals:
+            batch = trainer.task.batch(signal, "train", list(range(8)), None)
+            loss, _ = trainer.task.loss(batch, trainer.cache, trainer.forward)
+            losses[mp, signal] = loss.item()
+            m.zero_grad()
+            trainer.accelerator.backward(loss)
+            grads = [p.grad for p in m.parameters() if p.requires_grad and p.grad is not None]
+            assert grads and all(g.dtype == torch.float32 and torch.isfinite(g).all() for g in grads), signal
+        trainer.train_step()
+        assert all(p.dtype == torch.float32 for p in m.parameters() if p.requires_grad)
+    for signal in trainer.signals:
+        assert losses["bf16", signal] == pytest.approx(losses["no", signal], rel=0.05), signal

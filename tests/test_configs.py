@@ -8,6 +8,7 @@ import pytest
 import yaml
 
 from crossllm.config import SIGNAL_PRESETS, load_config
+from crossllm.errors import ConfigError
 from crossllm.method_registry import method_names
 
 CONFIGS_DIR = Path(__file__).resolve().parents[1] / "configs"
@@ -89,3 +90,13 @@ def test_compare_configs_methods_and_budget(name, steps, batch, limit):
         own = load_config(CONFIGS_DIR / "smollm2-135m.yaml").train
         assert (own.max_steps, own.batch_size) == (steps, batch), (
             "compare.yaml says its methods train the smollm2-135m.yaml budget: change both (and the comment)")
+
+
+def test_mixed_precision_no_as_yaml_reads_it(tmp_path):
+    """YAML 1.1 reads a bare ``no`` as false: ``mixed_precision: no`` is still the setting "no"."""
+    (tmp_path / "c.yaml").write_text("train:\n  mixed_precision: no\n")
+    assert load_config(tmp_path / "c.yaml").train.mixed_precision == "no"
+    assert load_config(None, ["train.mixed_precision=no"]).train.mixed_precision == "no"
+    assert load_config(None, ["train.mixed_precision=bf16"]).train.mixed_precision == "bf16"
+    with pytest.raises(ConfigError, match="mixed_precision must be no, bf16 or fp16"):
+        load_config(None, ["train.mixed_precision=fp8"])

@@ -57,3 +57,28 @@ def test_an_op_without_a_node_does_not_take_the_next_nodes_backward():
     assert parts["CMT"]["backward"] > 0
     # the product's backward (two 64 x 256 x 8192 products) is far larger than the layer's
     assert parts["action encoder"]["backward"] > 3 * parts["CMT"]["backward"], parts
+
+
+def test_step_ab_times_both_setups_on_the_same_batches(tiny_dir, tmp_path, monkeypatch):
+    """benchmarks/step_ab.py: each setup steps in turn, on the same draws, with its own overrides."""
+    import step_ab
+
+    drawn = {"a": [], "b": []}
+    plain = Trainer.train_step
+
+    def spy(self):
+        out = plain(self)
+        drawn["b" if self.cfg.train.mixed_precision == "bf16" else "a"].append(out["signal"])
+        return out
+
+    monkeypatch.setattr(Trainer, "train_step", spy)
+    common = [f"model.llm={tiny_dir('llama')}", "data.source=synthetic", "train.batch_size=8",
+              "model.action.hidden=32", "model.cmt.ff=64"]
+    report = step_ab.main(["--steps", "2", "--warmup", "1", "--signal", "describe", "--signal", "translate",
+                           *[f"--a={o}" for o in common], *[f"--b={o}" for o in common],
+                           "--b", "train.mixed_precision=bf16"])
+    assert drawn["a"] == drawn["b"] == ["describe"] * 3 + ["translate"] * 3
+    assert [r["signal"] for r in report["signals"]] == ["describe", "translate"]
+    for row in report["signals"]:
+        assert len(row["a_times"]) == len(row["b_times"]) == 2 and row["ratio"] > 0
+    assert report["mix"]["a_s_per_step"] > 0 and report["mix"]["b_s_per_step"] > 0
