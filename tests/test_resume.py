@@ -28,10 +28,12 @@ from crossllm.train import Trainer, TrainingError
 
 SIGNALS = "task.signals={describe: 0.4, execute: 0.3, repeat_action: 0.3}"
 NO_CACHE = "train.cache_lower=false"
-# SIGKILL test, default cache: measured max weight difference 8e-6 after 20 resumed steps
-# (losses 3e-7 relative); Adam turns last-bit noise into up to ~lr-sized steps on weights
-# whose gradient is near zero, hence the margin.
-WEIGHT_TOL, LOSS_TOL = 1e-4, 1e-5
+# SIGKILL test, default cache: measured max weight difference 8e-6 after 20 resumed steps on
+# AVX2 machines (losses 3e-7 relative), 1.2e-4 on a Zen 4 (AVX-512) one, the same before and
+# after 2026-12-19's changes. Adam turns last-bit noise into up to ~lr-sized steps on weights
+# whose gradient is near zero, so the margin is a tenth of the learning rate (3e-3): a resume
+# that lost the optimizer state or the data order moves weights by whole steps.
+WEIGHT_TOL, LOSS_TOL = 3e-4, 1e-5
 
 
 def tiny(model_dir, out, steps: int, *extra):
