@@ -20,12 +20,11 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import machine, matmul_rate, write_json  # noqa: E402
+from common import machine, matmul_rate, timed_steps, write_json  # noqa: E402
 from train_throughput import prefill  # noqa: E402
 
 
@@ -40,17 +39,12 @@ def build(config: str | None, overrides: list[str], out: str):
 def alternate(trainers, signal: str, steps: int, warmup: int) -> list[list[float]]:
     """Wall seconds of ``steps`` ``train_step`` calls of each trainer, drawing only ``signal``,
     taken in turn after ``warmup`` untimed calls each."""
-
     for t in trainers:
-        t.probs = {s: float(s == signal) for s in t.signals}
-        for _ in range(warmup):
-            t.train_step()
+        timed_steps(t, signal, 0, warmup)
     times: list[list[float]] = [[] for _ in trainers]
     for _ in range(steps):
         for t, out in zip(trainers, times):
-            t0 = time.perf_counter()
-            t.train_step()
-            out.append(time.perf_counter() - t0)
+            out.append(timed_steps(t, signal, 1, warmup=0)[0][0])
     return times
 
 
@@ -76,7 +70,7 @@ def main(argv: list[str] | None = None) -> dict:
             prefill(b)
     shares = dict(a.probs)  # the config's signal mix (alternate() narrows it to one signal at a time)
     signals = args.signal or list(a.signals)
-    unknown = sorted(set(signals) - set(a.signals) - set(b.signals))
+    unknown = sorted(set(signals) - (set(a.signals) & set(b.signals)))
     if unknown:
         sys.exit(f"error: signal(s) {unknown} are not in this config; valid: {', '.join(a.signals)}")
     rate = matmul_rate()

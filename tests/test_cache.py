@@ -223,9 +223,8 @@ def test_generation_stops_when_every_sequence_has_ended(tiny_dir):
 
 @pytest.mark.parametrize("family", ["t5", "llama"])
 def test_bf16_autocast_trains_every_signal_like_fp32(family, tiny_dir, tmp_path):
-    """train.mixed_precision=bf16 (accelerate's autocast; on a CPU with native bf16 products
-    the frozen LLM and the LSTMs run several times faster): every signal's step runs, the
-    weights and AdamW stay fp32, and the loss is the fp32 loss to bf16 precision."""
+    """train.mixed_precision=bf16 (accelerate's autocast): every signal's step runs, the trained
+    weights and their gradients stay fp32, and the loss is the fp32 loss to bf16 precision."""
     losses = {}
     for mp in ("no", "bf16"):
         torch.manual_seed(0)
