@@ -1,8 +1,9 @@
 """Time one translate batch of ``crossllm eval`` on a checkpoint: the split model's generation.
 
 Takes the batch the evaluation runs first (the test split's ``--batch`` longest prompts,
-chat-templated where the recipe says so) and the evaluation's token budget (longest
-reference + margin, at most 2 × data.max_language_tokens), generates once to warm up, then
+chat-templated where the recipe says so) and a token budget (the longest reference + margin,
+at most 2 × data.max_language_tokens; with ``--per-row`` each prompt's own reference + margin,
+as ``crossllm eval`` sizes it since 2026-12-20), generates once to warm up, then
 times one ``generate_text`` call. ``--save`` writes the texts, so that two code versions can
 be compared on the same prompts (run the older one with PYTHONPATH set to its checkout):
 
@@ -52,7 +53,12 @@ def _hf_generate():
         base.plain_greedy = own
 
 
-def _time_unsplit(model, prompts: list[str], tokens: int, size: int, repeats: int) -> dict:
+def _part(tokens, start: int, size: int):
+    """The budget(s) of prompts ``start`` .. ``start + size``."""
+    return tokens if isinstance(tokens, int) else tokens[start:start + size]
+
+
+def _time_unsplit(model, prompts: list[str], tokens, size: int, repeats: int) -> dict:
     from crossllm.evaluation.retention import generate_unsplit
 
     seconds, outputs = {}, {}
@@ -61,7 +67,7 @@ def _time_unsplit(model, prompts: list[str], tokens: int, size: int, repeats: in
             with ctx():
                 t0 = time.perf_counter()
                 outputs[name] = [t for i in range(0, len(prompts), size)
-                                 for t in generate_unsplit(model, prompts[i:i + size], tokens)]
+                                 for t in generate_unsplit(model, prompts[i:i + size], _part(tokens, i, size))]
                 seconds.setdefault(name, []).append(round(time.perf_counter() - t0, 2))
     return {"unsplit_seconds": seconds, "unsplit_texts_equal": outputs["hf_generate"] == outputs["crossllm_loop"]}
 
@@ -100,6 +106,9 @@ def main() -> None:
                     help="time the frozen LLM's own outputs: HF's generate vs crossllm's greedy loop")
     ap.add_argument("--drafts", action="store_true",
                     help="also time one call per --call-size with the frozen LLM's outputs as drafts")
+    ap.add_argument("--per-row", action="store_true",
+                    help="each prompt's budget is its own reference + the margin, as `crossllm eval` sizes it "
+                         "(default: the longest reference's for all, the earlier evaluation's budget)")
     ap.add_argument("--json", help="also write the result here")
     args = ap.parse_args()
 
@@ -108,7 +117,7 @@ def main() -> None:
     from crossllm.checkpoint import read_meta
     from crossllm.evaluation.checkpoints import run_config_of
     from crossllm.evaluation.runner import load_eval_dataset
-    from crossllm.evaluation.signals_eval import length_order, max_new_tokens_for, stop_kwargs
+    from crossllm.evaluation.signals_eval import length_order, stop_kwargs, token_budgets
     from crossllm.factory import load_checkpoint
     from crossllm.tasks.signals import translate_prompt
 
@@ -118,9 +127,11 @@ def main() -> None:
     model = load_checkpoint(args.checkpoint).eval()
     samples = dataset.split("test")
     prompts = [translate_prompt(model, cfg.task, s.sentence) for s in samples]
-    prompts = [prompts[r] for r in length_order(model, prompts)[: args.batch]]
-    tokens = args.tokens or max_new_tokens_for(model, [s.translation for s in samples],
-                                               2 * cfg.data.max_language_tokens)
+    order = length_order(model, prompts)[: args.batch]
+    prompts = [prompts[r] for r in order]
+    cap = 2 * cfg.data.max_language_tokens
+    tokens = args.tokens or (token_budgets(model, [samples[r].translation for r in order], cap) if args.per_row
+                             else max(token_budgets(model, [s.translation for s in samples], cap)))
     kw = stop_kwargs(model)
     model.generate_text(prompts[:2], max_new_tokens=2, **kw)  # warm-up
     seconds, outputs = {}, {}
@@ -141,7 +152,8 @@ def main() -> None:
                     outputs[name] = model.generate_text(prompts, max_new_tokens=tokens, batch_size=size, **kw)
                 else:
                     outputs[name] = [t for i in range(0, len(prompts), size)
-                                     for t in model.generate_text(prompts[i:i + size], max_new_tokens=tokens, **kw)]
+                                     for t in model.generate_text(prompts[i:i + size],
+                                                                  max_new_tokens=_part(tokens, i, size), **kw)]
                 seconds.setdefault(name, []).append(round(time.perf_counter() - t0, 2))
     extra = {}
     if args.drafts:

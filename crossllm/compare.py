@@ -37,7 +37,7 @@ from .evaluation.compare_report import write_report
 from .evaluation.retention import generate_unsplit_batched, retention_metrics
 from .evaluation.robustness import load_patterns
 from .evaluation.runner import Evaluator, load_eval_dataset
-from .evaluation.signals_eval import max_new_tokens_for
+from .evaluation.signals_eval import token_budgets
 from .method_registry import METHODS, method_names
 from .train import Trainer
 
@@ -115,7 +115,7 @@ def load_compare_config(path: str | Path | None, overrides: list[str] | None = N
 
 def _base_outputs(model, prompts: list[str], references: list[str], ev) -> list[str]:
     """The base LLM's own translations: adapter (if any) off, no CMT, no soft prompts."""
-    n = max_new_tokens_for(model, references, ev.token_cap)  # as the runner sizes translate
+    n = token_budgets(model, references, ev.token_cap)  # as the runner sizes translate
     return generate_unsplit_batched(model, prompts, n, ev.batch_size, ev.progress, "base LLM")
 
 

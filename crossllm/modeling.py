@@ -19,6 +19,7 @@ from torch import Tensor, nn
 from .action import ActionBatch
 from .action_io import Normalizers, make_action_batch
 from .adapters import adapter_for
+from .adapters.budgets import take_budgets
 from . import factory
 from .checkpoint import save_checkpoint
 from .loading import ResolvedLLM
@@ -190,12 +191,13 @@ class CrossModel(nn.Module):
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
-    def generate_text(self, prompts: Sequence[str], actions=None, max_new_tokens: int = 32,
+    def generate_text(self, prompts: Sequence[str], actions=None, max_new_tokens: int | Sequence[int] = 32,
                       num_beams: int = 1, batch_size: int | None = None,
                       on_finish: Callable[[int], None] | None = None,
                       drafts: Sequence[Sequence[int]] | None = None, **gen_kwargs) -> list[str]:
         """Batched greedy/beam generation; with ``actions=None`` the "at rest" input is used.
         ``batch_size``: at most this many prompts per forward pass (default: all at once);
+        ``max_new_tokens``: one budget, or one per prompt (each row stops at its own);
         ``on_finish(n)`` is told as ``n`` more prompts are done (progress bars); ``drafts``:
         guessed new token ids per prompt, which a method may check in one pass instead of
         decoding them (never changing the texts) or ignore."""
@@ -258,7 +260,8 @@ def count_parameters(groups: dict[str, list]) -> dict[str, dict[str, int]]:
 def generate_in_chunks(generate: Callable[..., list[str]], prompts: Sequence[str], actions, batch_size: int,
                        on_finish: Callable[[int], None] | None, **kwargs) -> list[str]:
     """``generate(prompts, actions, **kwargs)`` on consecutive chunks of ``batch_size`` prompts,
-    for the generation paths that cannot refill a finished row's slot (beams, HF's loop)."""
+    for the generation paths that cannot refill a finished row's slot (beams, HF's loop). A
+    ``max_new_tokens`` of one budget per prompt is split with the prompts."""
     prompts = list(prompts)
     out: list[str] = []
     for start in range(0, len(prompts), batch_size):
@@ -267,7 +270,10 @@ def generate_in_chunks(generate: Callable[..., list[str]], prompts: Sequence[str
             part = actions if actions is None else actions.take(rows)
         else:
             part = [actions[r] for r in rows]
-        out += generate([prompts[r] for r in rows], part, **kwargs)
+        chunk = dict(kwargs)
+        if "max_new_tokens" in kwargs:
+            chunk["max_new_tokens"] = take_budgets(kwargs["max_new_tokens"], rows)
+        out += generate([prompts[r] for r in rows], part, **chunk)
         if on_finish is not None:
             on_finish(len(rows))
     return out

@@ -275,7 +275,7 @@ def test_evaluation_generates_only_what_it_scores(fresh, monkeypatch):
     calls: list[tuple[int, int]] = []
 
     def counting(prompts, actions=None, max_new_tokens=32, **_):
-        calls.append((len(prompts), max_new_tokens))
+        calls.append((len(prompts), max_new_tokens if isinstance(max_new_tokens, int) else tuple(max_new_tokens)))
         return [""] * len(prompts)
 
     monkeypatch.setattr(model, "generate_text", counting)
@@ -285,8 +285,9 @@ def test_evaluation_generates_only_what_it_scores(fresh, monkeypatch):
         evaluate(model, ds, split="test", signals=[signal], robustness=signal == "execute", batch_size=5,
                  progress=False)
         seen[signal] = list(calls)
-    longest = max(len(model.tokenizer(_canonical(s), add_special_tokens=False)["input_ids"]) for s in ds.test)
-    assert {t for _, t in seen["describe"]} == {longest + 8}
+    # describe: each row's budget is its own reference + 8 (the first call holds every row)
+    own = sorted(len(model.tokenizer(_canonical(s), add_special_tokens=False)["input_ids"]) + 8 for s in ds.test)
+    assert len(set(own)) > 1 and sorted(seen["describe"][0][1]) == own, (own, seen["describe"])
     for signal in ("execute", "repeat_action"):
         assert {t for _, t in seen[signal]} == {2}, signal
     assert sum(n for n, _ in seen["describe"]) == 2 * 12  # own outputs + swapped actions

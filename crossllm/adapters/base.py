@@ -17,6 +17,7 @@ from torch import Tensor, nn
 
 from ..errors import ConfigError
 from ..registry import Registry
+from .budgets import cut_to_budgets, largest
 from .greedy import eos_ids, greedy_generate, plain_greedy
 
 # A labelled batch's upper stack runs packed (one row, no padding) up to this many valid
@@ -184,11 +185,15 @@ class EncoderDecoderAdapter(SplitAdapter):
         return False
 
     def generate(self, hidden: Tensor, attention_mask: Tensor, **gen_kwargs) -> Tensor:
-        """Generated ids (decoder side only) from the hidden states at the split."""
+        """Generated ids (decoder side only, after the decoder start token) from the hidden
+        states at the split; ``max_new_tokens`` may give one budget per row (``budgets.py``)."""
         from transformers.modeling_outputs import BaseModelOutput
 
         enc = BaseModelOutput(last_hidden_state=self.encoder_output(hidden, attention_mask))
-        return self.llm.generate(encoder_outputs=enc, attention_mask=attention_mask, **gen_kwargs)
+        budgets = gen_kwargs["max_new_tokens"]
+        out = self.llm.generate(encoder_outputs=enc, attention_mask=attention_mask,
+                                **{**gen_kwargs, "max_new_tokens": largest(budgets)})
+        return cut_to_budgets(out, budgets, gen_kwargs["pad_token_id"], offset=1)
 
 
 class DecoderOnlyAdapter(SplitAdapter):
@@ -291,7 +296,9 @@ class DecoderOnlyAdapter(SplitAdapter):
             return greedy_generate(self.llm, input_ids, attention_mask, self.positions(attention_mask),
                                    gen_kwargs["max_new_tokens"], gen_kwargs["pad_token_id"],
                                    eos_ids(self.llm, gen_kwargs), on_rows, slots, on_finish, drafts)
-        out = self.llm.generate(input_ids=input_ids, attention_mask=attention_mask, **gen_kwargs)
+        budgets = gen_kwargs["max_new_tokens"]
+        out = self.llm.generate(input_ids=input_ids, attention_mask=attention_mask,
+                                **{**gen_kwargs, "max_new_tokens": largest(budgets)})
         if on_finish is not None:
             on_finish(input_ids.shape[0])
-        return out[:, input_ids.shape[1]:]
+        return cut_to_budgets(out[:, input_ids.shape[1]:], budgets, gen_kwargs["pad_token_id"])

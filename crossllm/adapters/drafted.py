@@ -20,6 +20,8 @@ from collections.abc import Callable, Sequence
 import torch
 from torch import Tensor, nn
 
+from .budgets import row_budgets
+
 # A verification pass runs on about this many padded tokens (rows of similar total length),
 # and holds at most this many logits (SmolLM2's 49 k vocabulary: 16 rows of 160 drafted
 # tokens; Gemma 3's 262 k: 4 rows; counted as if every row had the longest draft).
@@ -63,15 +65,17 @@ def append_tokens(input_ids: Tensor, attention_mask: Tensor, positions: Tensor, 
 
 @torch.no_grad()
 def verify_drafts(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, positions: Tensor,
-                  drafts: Sequence[Sequence[int]], max_new_tokens: int, pad_token_id: int,
+                  drafts: Sequence[Sequence[int]], max_new_tokens: int | Sequence[int], pad_token_id: int,
                   eos_token_ids: list[int], on_rows: Callable[[Tensor, Tensor], None] | None = None,
                   max_tokens: int = DRAFT_CHUNK_TOKENS, max_logits: int = DRAFT_CHUNK_LOGITS) -> list[list[int]]:
     """Per row of a left-padded batch, the greedy tokens its draft confirms (module doc): at
-    least one token, at most ``max_new_tokens``; a row with an empty draft gets none (nothing
-    to check). ``on_rows(rows, positions)`` is told the rows of each pass, as in greedy.py."""
+    least one token, at most ``max_new_tokens`` (one int, or one per row); a row with an empty
+    draft gets none (nothing to check). ``on_rows(rows, positions)`` is told the rows of each
+    pass, as in greedy.py."""
     eos = set(eos_token_ids)
     lengths = attention_mask.long().sum(1).tolist()
-    guesses = [clip(d, max_new_tokens, eos) for d in drafts]
+    budgets = row_budgets(max_new_tokens, len(drafts))
+    guesses = [clip(d, b, eos) for d, b in zip(drafts, budgets)]
     order = sorted((r for r in range(len(guesses)) if guesses[r]), key=lambda r: -(lengths[r] + len(guesses[r])))
     head = llm.get_output_embeddings()
     vocab = int(head.weight.shape[0]) if head is not None else int(llm.config.get_text_config().vocab_size)
@@ -107,5 +111,5 @@ def verify_drafts(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, pos
             k = 0
             while k < len(guess) and argmax[k] == guess[k]:
                 k += 1
-            confirmed[r] = clip(guess[:k] + [argmax[k]], max_new_tokens, eos)
+            confirmed[r] = clip(guess[:k] + [argmax[k]], budgets[r], eos)
     return confirmed

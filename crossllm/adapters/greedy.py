@@ -30,6 +30,7 @@ from collections.abc import Callable, Sequence
 import torch
 from torch import Tensor, nn
 
+from .budgets import cut_to_budgets, row_budgets
 from .drafted import append_tokens, clip, ended, verify_drafts
 
 # generate() arguments the loop implements; any other one goes to HF's generate
@@ -172,11 +173,13 @@ def _unpad(ids: Tensor, mask: Tensor, pos: Tensor) -> tuple[Tensor, Tensor, Tens
 
 @torch.no_grad()
 def greedy_generate(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, positions: Tensor,
-                    max_new_tokens: int, pad_token_id: int, eos_token_ids: list[int],
+                    max_new_tokens: int | Sequence[int], pad_token_id: int, eos_token_ids: list[int],
                     on_rows: Callable[[Tensor, Tensor], None] | None = None, slots: int | None = None,
                     on_finish: Callable[[int], None] | None = None,
                     drafts: Sequence[Sequence[int]] | None = None) -> Tensor:
     """(B, ≤ max_new_tokens) new ids, left-padded prompts in, padding after each row's EOS.
+    ``max_new_tokens``: one budget for every row, or one per row (``budgets.py``): a row stops
+    at its own, as if it were decoded alone.
 
     ``slots``: at most this many rows in a forward pass (default: all). A row that ends frees
     its slot; the next waiting prompt (in the given order) is prefilled and its keys/values
@@ -194,10 +197,11 @@ def greedy_generate(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, p
     checked in prefill-sized passes first (``drafted.py``) and decoding goes on where one
     fails; the output is the same whatever they are, only the work differs."""
     batch = input_ids.shape[0]
-    if batch == 0 or max_new_tokens <= 0:
+    budgets = row_budgets(max_new_tokens, batch)
+    if batch == 0 or max(budgets) <= 0:
         return input_ids.new_full((batch, 0), pad_token_id)
     if drafts is not None:
-        return _drafted(llm, input_ids, attention_mask, positions, max_new_tokens, pad_token_id, eos_token_ids,
+        return _drafted(llm, input_ids, attention_mask, positions, budgets, pad_token_id, eos_token_ids,
                         on_rows, slots, on_finish, drafts)
     slots = batch if slots is None else max(1, min(int(slots), batch))
     if slots < batch and not refillable(preallocated_cache(llm.config, 1, sliding_in_full=True)):
@@ -206,23 +210,25 @@ def greedy_generate(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, p
             part = slice(start, start + slots)
             hook = None if on_rows is None else (lambda rows, pos, s=start: on_rows(rows + s, pos))
             outs.append(greedy_generate(llm, *_unpad(input_ids[part], attention_mask[part], positions[part]),
-                                        max_new_tokens, pad_token_id, eos_token_ids, hook, None, on_finish))
+                                        budgets[part], pad_token_id, eos_token_ids, hook, None, on_finish))
         width = max(o.shape[1] for o in outs)
         return torch.cat([torch.nn.functional.pad(o, (0, width - o.shape[1]), value=pad_token_id) for o in outs])
-    return _SlotDecoder(llm, input_ids, attention_mask, positions, max_new_tokens, pad_token_id, eos_token_ids,
-                        on_rows, on_finish).run(slots)
+    out = _SlotDecoder(llm, input_ids, attention_mask, positions, budgets, pad_token_id, eos_token_ids,
+                       on_rows, on_finish).run(slots)
+    return cut_to_budgets(out, budgets, pad_token_id)  # a row with budget 0 still got its first token
 
 
-def _drafted(llm, input_ids, attention_mask, positions, max_new_tokens, pad_token_id, eos_token_ids,
+def _drafted(llm, input_ids, attention_mask, positions, budgets: list[int], pad_token_id, eos_token_ids,
              on_rows, slots, on_finish, drafts) -> Tensor:
     """``greedy_generate`` with drafts: the confirmed tokens, then plain decoding for the rows
     they do not end, from their prompt and confirmed tokens (each row up to its own budget)."""
     if len(drafts) != input_ids.shape[0]:
         raise ValueError(f"{len(drafts)} drafts for {input_ids.shape[0]} prompts: give one per prompt (empty: no guess)")
     eos = set(eos_token_ids)
-    confirmed = verify_drafts(llm, input_ids, attention_mask, positions, drafts, max_new_tokens, pad_token_id,
+    confirmed = verify_drafts(llm, input_ids, attention_mask, positions, drafts, budgets, pad_token_id,
                               eos_token_ids, on_rows)
-    open_rows = [r for r, toks in enumerate(confirmed) if not ended(toks, max_new_tokens, eos)]
+    confirmed = [toks[:max(0, b)] for toks, b in zip(confirmed, budgets)]
+    open_rows = [r for r, toks in enumerate(confirmed) if not ended(toks, budgets[r], eos)]
     if on_finish is not None and len(confirmed) > len(open_rows):
         on_finish(len(confirmed) - len(open_rows))
     if open_rows:
@@ -230,11 +236,10 @@ def _drafted(llm, input_ids, attention_mask, positions, max_new_tokens, pad_toke
         ids, mask, pos = append_tokens(input_ids, attention_mask, positions, open_rows, tails, pad_token_id)
         index = torch.tensor(open_rows, dtype=torch.long, device=input_ids.device)
         hook = None if on_rows is None else (lambda rows, p: on_rows(index[rows], p))
-        # one budget for all (the largest left); a row's tokens past its own are cut off here
-        rest = greedy_generate(llm, ids, mask, pos, max_new_tokens - min(len(t) for t in tails), pad_token_id,
-                               eos_token_ids, hook, slots, on_finish).tolist()
-        for r, tail, more in zip(open_rows, tails, rest):
-            confirmed[r] = tail + clip(more, max_new_tokens - len(tail), eos)
+        left = [budgets[r] - len(t) for r, t in zip(open_rows, tails)]
+        rest = greedy_generate(llm, ids, mask, pos, left, pad_token_id, eos_token_ids, hook, slots, on_finish).tolist()
+        for r, tail, more, n in zip(open_rows, tails, rest, left):
+            confirmed[r] = tail + clip(more, n, eos)
     out = input_ids.new_full((input_ids.shape[0], max(len(t) for t in confirmed)), pad_token_id)
     for r, toks in enumerate(confirmed):
         out[r, :len(toks)] = torch.as_tensor(toks, dtype=out.dtype)
@@ -245,13 +250,14 @@ class _SlotDecoder:
     """The state of one greedy generation: which prompt each slot of the batch holds, the
     tokens written so far, and the prompts still waiting for a slot."""
 
-    def __init__(self, llm, input_ids, attention_mask, positions, max_new_tokens, pad_token_id, eos_token_ids,
+    def __init__(self, llm, input_ids, attention_mask, positions, budgets: list[int], pad_token_id, eos_token_ids,
                  on_rows, on_finish):
         self.llm, self.ids, self.mask, self.pos = llm, input_ids, attention_mask, positions
-        self.max_new, self.pad, self.on_rows, self.on_finish = max_new_tokens, pad_token_id, on_rows, on_finish
+        self.max_new, self.pad, self.on_rows, self.on_finish = max(budgets), pad_token_id, on_rows, on_finish
         device = input_ids.device
+        self.budget = torch.tensor(budgets, dtype=torch.long, device=device)
         self.eos = torch.tensor(eos_token_ids, dtype=input_ids.dtype, device=device)
-        self.out = input_ids.new_full((input_ids.shape[0], max_new_tokens), pad_token_id)
+        self.out = input_ids.new_full((input_ids.shape[0], self.max_new), pad_token_id)
         self.written = torch.zeros(input_ids.shape[0], dtype=torch.long, device=device)
         self.prompt_len = attention_mask.long().sum(1)
         self.queue = list(range(input_ids.shape[0]))
@@ -270,7 +276,7 @@ class _SlotDecoder:
         """Write each row's next token; True where the row has ended."""
         self.out[rows, self.written[rows]] = tokens
         self.written[rows] += 1
-        ended = torch.isin(tokens, self.eos) | (self.written[rows] >= self.max_new)
+        ended = torch.isin(tokens, self.eos) | (self.written[rows] >= self.budget[rows])
         if self.on_finish is not None and bool(ended.any()):
             self.on_finish(int(ended.sum()))
         return ended

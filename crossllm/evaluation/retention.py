@@ -17,6 +17,7 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
+from crossllm.adapters.budgets import cut_to_budgets, largest, row_budgets, take_budgets
 from crossllm.adapters.drafted import clip
 from crossllm.adapters.greedy import eos_ids
 from crossllm.checkpoint import llm_fingerprint
@@ -28,14 +29,15 @@ from crossllm.modeling import generate_in_chunks
 
 
 @torch.no_grad()
-def generate_unsplit(model, prompts: Sequence[str], max_new_tokens: int, batch_size: int | None = None,
+def generate_unsplit(model, prompts: Sequence[str], max_new_tokens: int | Sequence[int], batch_size: int | None = None,
                      on_finish: Callable[[int], None] | None = None) -> list[str]:
     """The frozen LLM's greedy output for ``prompts``, tokenised exactly as ``generate_text`` does
-    (``batch_size`` rows in flight, as there: the same slots, so the same batches)."""
+    (``batch_size`` rows in flight, as there: the same slots, so the same batches);
+    ``max_new_tokens``: one budget, or one per prompt."""
     return _unsplit_with_ids(model, list(prompts), max_new_tokens, batch_size, on_finish)[0]
 
 
-def _unsplit_with_ids(model, prompts: list[str], max_new_tokens: int, batch_size: int | None,
+def _unsplit_with_ids(model, prompts: list[str], max_new_tokens: int | Sequence[int], batch_size: int | None,
                       on_finish: Callable[[int], None] | None) -> tuple[list[str], list[list[int]]]:
     """``generate_unsplit``'s texts and, for decoder-only LLMs, each row's new token ids up to
     its EOS (the split model's drafts: ``generate_text(drafts=...)``; empty lists otherwise)."""
@@ -43,13 +45,15 @@ def _unsplit_with_ids(model, prompts: list[str], max_new_tokens: int, batch_size
               pad_token_id=model.tokenizer.pad_token_id, **stop_kwargs(model))
     none: list[list[int]] = [[] for _ in prompts]
     if batch_size is not None and batch_size < len(prompts) and not model.adapter.refills(kw):
-        texts = generate_in_chunks(lambda part, _, **k: generate_unsplit(model, part, max_new_tokens), prompts,
-                                   None, batch_size, on_finish)
+        texts = generate_in_chunks(lambda part, _, max_new_tokens: generate_unsplit(model, part, max_new_tokens),
+                                   prompts, None, batch_size, on_finish, max_new_tokens=max_new_tokens)
         return texts, none
     text = model.tokenize(prompts, left_pad=not model.is_encoder_decoder)
     with model.adapter_disabled():  # LoRA methods: the base LLM is the one with its adapter off
         if model.is_encoder_decoder:
-            ids = model.llm.generate(input_ids=text.input_ids, attention_mask=text.attention_mask, **kw)
+            ids = model.llm.generate(input_ids=text.input_ids, attention_mask=text.attention_mask,
+                                     **{**kw, "max_new_tokens": largest(max_new_tokens)})
+            ids = cut_to_budgets(ids, max_new_tokens, model.tokenizer.pad_token_id, offset=1)
             if on_finish is not None:
                 on_finish(len(prompts))
         else:  # no hook is in place: the adapter's loop runs the LLM as it is; new ids only
@@ -59,10 +63,10 @@ def _unsplit_with_ids(model, prompts: list[str], max_new_tokens: int, batch_size
     if model.is_encoder_decoder:
         return texts, none
     eos = set(eos_ids(model.llm, kw))
-    return texts, [clip(row, ids.shape[1], eos) for row in ids.tolist()]
+    return texts, [clip(row, b, eos) for row, b in zip(ids.tolist(), row_budgets(max_new_tokens, len(prompts)))]
 
 
-def _cache_file(model, prompts: list[str], max_new_tokens: int) -> Path | None:
+def _cache_file(model, prompts: list[str], max_new_tokens: int | Sequence[int]) -> Path | None:
     """Where the frozen LLM's own outputs for these prompts are kept: they depend on the base
     LLM, its dtype and the prompts only, so every checkpoint and seed of a study shares them
     (the full CLANT test split takes minutes per evaluation on a CPU)."""
@@ -74,18 +78,19 @@ def _cache_file(model, prompts: list[str], max_new_tokens: int) -> Path | None:
                       "dtype": model.config.dtype, "llm": llm_fingerprint(model.llm), "prompts": prompts,
                       # version 2: rows in flight refill freed slots (greedy.py), so the batches differ;
                       # 3: the token ids are kept too
-                      "max_new_tokens": max_new_tokens, "version": 3}, sort_keys=True)
+                      "max_new_tokens": max_new_tokens if isinstance(max_new_tokens, int) else list(max_new_tokens),
+                      "version": 3}, sort_keys=True)
     return default_cache_dir() / "unsplit" / f"{hashlib.sha256(key.encode()).hexdigest()[:32]}.json"
 
 
-def generate_unsplit_batched(model, prompts: Sequence[str], max_new_tokens: int, batch_size: int,
+def generate_unsplit_batched(model, prompts: Sequence[str], max_new_tokens: int | Sequence[int], batch_size: int,
                              progress: bool = True, desc: str = "unsplit LLM") -> list[str]:
     """``generate_unsplit`` in batches of similar prompt length; outputs in the order of ``prompts``.
     Cached on disk (JSON, ``$CROSSLLM_CACHE/unsplit``) by base LLM, prompts and token budget."""
     return unsplit_reference(model, prompts, max_new_tokens, batch_size, progress, desc)[0]
 
 
-def unsplit_reference(model, prompts: Sequence[str], max_new_tokens: int, batch_size: int,
+def unsplit_reference(model, prompts: Sequence[str], max_new_tokens: int | Sequence[int], batch_size: int,
                       progress: bool = True, desc: str = "unsplit LLM") -> tuple[list[str], list[list[int]]]:
     """``generate_unsplit_batched``'s texts and their token ids (``_unsplit_with_ids``)."""
     prompts = list(prompts)
@@ -108,11 +113,12 @@ def unsplit_reference(model, prompts: Sequence[str], max_new_tokens: int, batch_
     return out
 
 
-def _generate_unsplit_batched(model, prompts: list[str], max_new_tokens: int, batch_size: int,
+def _generate_unsplit_batched(model, prompts: list[str], max_new_tokens: int | Sequence[int], batch_size: int,
                               progress: bool, desc: str) -> tuple[list[str], list[list[int]]]:
     order = length_order(model, prompts)
     with tqdm(total=len(prompts), desc=desc, disable=not progress, leave=False) as bar:
-        texts, ids = _unsplit_with_ids(model, [prompts[r] for r in order], max_new_tokens, batch_size, bar.update)
+        texts, ids = _unsplit_with_ids(model, [prompts[r] for r in order], take_budgets(max_new_tokens, order),
+                                       batch_size, bar.update)
     out: list[str] = [""] * len(prompts)
     out_ids: list[list[int]] = [[] for _ in prompts]
     for r, text, row in zip(order, texts, ids):

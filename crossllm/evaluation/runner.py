@@ -23,7 +23,7 @@ from crossllm.evaluation.common import EvaluationError, joint_range, parse_split
 from crossllm.evaluation.retention import retention_metrics, unsplit_reference
 from crossllm.evaluation.robustness import evaluate_robustness, load_patterns
 from crossllm.evaluation.sensitivity import command_sensitivity, text_sensitivity
-from crossllm.evaluation.signals_eval import SignalRun, make_judge, max_new_tokens_for, run_signal, score_signal
+from crossllm.evaluation.signals_eval import SignalRun, make_judge, run_signal, score_signal, token_budgets
 from crossllm.tasks import TASKS  # registers the built-in tasks
 
 SCHEMA_VERSION = 2
@@ -109,7 +109,7 @@ class Evaluator:
                                        predicted=run.predicted)
         return None
 
-    def _reference(self, model, split: str, prompts: list[str], n_tokens: int) -> tuple[list[str], list[list[int]]]:
+    def _reference(self, model, split: str, prompts: list[str], n_tokens) -> tuple[list[str], list[list[int]]]:
         """The frozen LLM's translations of ``split`` (texts, token ids): computed once."""
         if split not in self._unsplit:
             self._unsplit[split] = unsplit_reference(model, prompts, n_tokens, self.batch_size, self.progress,
@@ -120,7 +120,7 @@ class Evaluator:
         out = {}
         for split in self.splits:
             run = runs[("translate", split)]
-            n_tokens = run.max_new_tokens or max_new_tokens_for(model, run.references, self.token_cap)
+            n_tokens = run.max_new_tokens or token_budgets(model, run.references, self.token_cap)
             texts = self._reference(model, split, run.prompts, n_tokens)[0]
             out[split] = retention_metrics(run.outputs, texts, run.references)
         return out

@@ -29,6 +29,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import torch
 
+from crossllm.adapters.budgets import take_budgets
 from crossllm.evaluation.common import chunks
 from crossllm.evaluation.judge import expected_action
 from crossllm.evaluation.metrics import normalize_text
@@ -50,13 +51,14 @@ def partners(keys: Sequence, indices: Sequence[int]) -> list[int]:
 
 @torch.no_grad()
 def text_sensitivity(model, task, signal: str, split: str, indices: list[int], batch_size: int,
-                     outputs: list[str] | None = None, max_new_tokens: int = 16,
+                     outputs: list[str] | None = None, max_new_tokens: int | Sequence[int] = 16,
                      batch_fn: Callable | None = None) -> dict:
     """Share of ``signal`` outputs that change when each sample gets its partner's action.
 
     ``outputs``: the texts already generated with the samples' own actions (same order as
-    ``indices``, same ``max_new_tokens``): then only the swapped pass runs, and only on the
-    samples that have a partner."""
+    ``indices``, same ``max_new_tokens``: one budget, or one per position of ``indices``, which
+    a sample keeps under its partner's action): then only the swapped pass runs, and only on
+    the samples that have a partner."""
 
     batch_fn = batch_fn or task_batch
     n = len(indices)
@@ -70,7 +72,8 @@ def text_sensitivity(model, task, signal: str, split: str, indices: list[int], b
 
     def generate(rows: list[int], action) -> dict[int, str]:
         return dict(zip(rows, model.generate_text([prompts[r] for r in rows], actions=action.take(rows),
-                                                  max_new_tokens=max_new_tokens, batch_size=batch_size, **stop)))
+                                                  max_new_tokens=take_budgets(max_new_tokens, rows),
+                                                  batch_size=batch_size, **stop)))
 
     if outputs is None:
         own_texts = generate(length_order(model, prompts), own.action)

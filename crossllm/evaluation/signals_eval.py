@@ -11,12 +11,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm.auto import tqdm
 
+from crossllm.adapters.budgets import take_budgets
 from crossllm.evaluation.common import chunks, pad_trajectories
 from crossllm.evaluation.judge import ACTION_CODES, KinematicJudge, SampleContext
 from crossllm.evaluation.metrics import (bleu2, empty_share, exact_match, normalize_text, nrmse,
                                          nrmse_padded_variant)
 
-# Extra tokens allowed beyond the longest reference: room to see a model that does not stop.
+# Extra tokens allowed beyond each row's reference: room to see a model that does not stop.
 GENERATION_MARGIN = 8
 # Tokens generated where the target is empty: enough to tell an empty output from a non-empty
 # one (a first token can decode to nothing, e.g. SentencePiece's lone "▁").
@@ -36,7 +37,7 @@ class SignalRun:
     references: list[str] = field(default_factory=list)
     predicted: list[np.ndarray] = field(default_factory=list)  # (T, J) degrees, step 0 = given start
     target: list[np.ndarray] = field(default_factory=list)  # (T, J) degrees
-    max_new_tokens: int | None = None  # the generation budget used for ``outputs``
+    max_new_tokens: int | list[int] | None = None  # the generation budget(s) used for ``outputs``
 
 
 def task_batch(task, signal: str, split: str, indices: list[int]):
@@ -44,11 +45,16 @@ def task_batch(task, signal: str, split: str, indices: list[int]):
     return task.batch(signal, split, indices, None, variant=0)
 
 
-def max_new_tokens_for(model, references: Sequence[str], cap: int) -> int:
-    """The longest reference in tokens plus a margin, at most ``cap``."""
-    longest = max((len(model.tokenizer(r, add_special_tokens=False)["input_ids"]) for r in references if r),
-                  default=0)
-    return max(GENERATION_MARGIN, min(cap, longest + GENERATION_MARGIN))
+def token_budgets(model, references: Sequence[str], cap: int) -> list[int]:
+    """Each row's generation budget: its reference in tokens plus a margin, at most ``cap``.
+
+    Per row, not the longest reference for all: an output that runs on past its reference by
+    the margin cannot match it, and whatever it writes after that is no part of what is
+    scored; a chat LLM's translation that does not stop ran to the batch's budget instead (151
+    of SmolLM2's 360 test translations, twice the tokens; docs/benchmarks.md)."""
+    lengths = [len(ids) for ids in model.tokenizer(list(references), add_special_tokens=False)["input_ids"]] \
+        if references else []
+    return [max(GENERATION_MARGIN, min(cap, n + GENERATION_MARGIN)) for n in lengths]
 
 
 def has_empty_target(task, signal: str, references: Sequence[str]) -> bool:
@@ -93,7 +99,7 @@ def run_signal(model, task, signal: str, split: str, indices: list[int], batch_s
 
     Batches are formed in order of tokenised prompt length (less padding); the results are
     put back in the order of ``indices``. ``language=False``: no text at all (trajectories
-    only). Unset ``max_new_tokens``: the longest reference + a margin, or
+    only). Unset ``max_new_tokens``: each row's reference + a margin (``token_budgets``), or
     ``EMPTY_TARGET_TOKENS`` where the target is empty (only emptiness is scored there).
     ``prompt_fn(samples, prompts)`` may replace the task's prompts (robustness patterns).
     ``drafts(prompts, max_new_tokens)``: guessed output token ids per prompt, which
@@ -110,7 +116,7 @@ def run_signal(model, task, signal: str, split: str, indices: list[int], batch_s
     run.references = list(full.references if full.references is not None else [""] * n)
     if language and max_new_tokens is None:
         max_new_tokens = (EMPTY_TARGET_TOKENS if has_empty_target(task, signal, run.references)
-                          else max_new_tokens_for(model, run.references, token_cap))
+                          else token_budgets(model, run.references, token_cap))
     run.max_new_tokens = max_new_tokens if language else None
     outputs: list[str | None] = [None] * n
     predicted: list[np.ndarray | None] = [None] * n
@@ -121,7 +127,7 @@ def run_signal(model, task, signal: str, split: str, indices: list[int], batch_s
         if language:  # one call: finished rows hand their slots to waiting prompts (greedy.py)
             guess = None if drafts is None else drafts(prompts, max_new_tokens)
             texts = model.generate_text([prompts[r] for r in ranked], actions=full.action.take(ranked),
-                                        max_new_tokens=max_new_tokens, batch_size=batch_size,
+                                        max_new_tokens=take_budgets(max_new_tokens, ranked), batch_size=batch_size,
                                         on_finish=bar.update,
                                         drafts=None if guess is None else [guess[r] for r in ranked], **stop)
             for r, t in zip(ranked, texts):

@@ -169,7 +169,7 @@ class CMTModel(CrossModel):
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
-    def generate_text(self, prompts: Sequence[str], actions=None, max_new_tokens: int = 32,
+    def generate_text(self, prompts: Sequence[str], actions=None, max_new_tokens: int | Sequence[int] = 32,
                       num_beams: int = 1, batch_size: int | None = None,
                       on_finish: Callable[[int], None] | None = None,
                       drafts: Sequence[Sequence[int]] | None = None, **gen_kwargs) -> list[str]:
@@ -177,6 +177,7 @@ class CMTModel(CrossModel):
         computed once per call; with ``actions=None`` the "at rest" input is used. With
         ``batch_size``, decoder-only greedy decoding keeps that many rows in flight and gives a
         finished row's slot to the next prompt; other paths run chunks of ``batch_size``.
+        ``max_new_tokens``: one budget, or one per prompt (each row stops at its own).
         ``drafts``: guessed new token ids per prompt, checked in one pass before decoding
         (decoder-only greedy; elsewhere unused): faster where they are right, the same texts
         whatever they are."""

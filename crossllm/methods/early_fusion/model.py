@@ -21,6 +21,7 @@ import torch
 from torch import Tensor, nn
 
 from ...action import ActionBatch, ActionDecoder, ActionEncoder
+from ...adapters.budgets import cut_to_budgets, largest
 from ...modeling import CrossModel, CrossOutput, generate_in_chunks
 from ...text import TextBatch
 from ..lora.mixin import LoRAMixin
@@ -151,7 +152,7 @@ class EarlyFusionModel(LoRAMixin, CrossModel):
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
-    def generate_text(self, prompts: Sequence[str], actions=None, max_new_tokens: int = 32,
+    def generate_text(self, prompts: Sequence[str], actions=None, max_new_tokens: int | Sequence[int] = 32,
                       num_beams: int = 1, batch_size: int | None = None,
                       on_finish: Callable[[int], None] | None = None,
                       drafts: Sequence[Sequence[int]] | None = None, **gen_kwargs) -> list[str]:
@@ -167,9 +168,11 @@ class EarlyFusionModel(LoRAMixin, CrossModel):
         text = self.tokenize(prompts, left_pad=not self.is_encoder_decoder)
         embeds, mask, _, _ = self._fuse(text, self.soft_prompts(action))
         # with inputs_embeds only, HF returns just the new tokens for both kinds of model
-        ids = self.llm.generate(inputs_embeds=embeds, attention_mask=mask, max_new_tokens=max_new_tokens,
+        ids = self.llm.generate(inputs_embeds=embeds, attention_mask=mask, max_new_tokens=largest(max_new_tokens),
                                 num_beams=num_beams, do_sample=False, pad_token_id=self.tokenizer.pad_token_id,
                                 **gen_kwargs)
+        # an encoder-decoder's ids start with the decoder start token
+        ids = cut_to_budgets(ids, max_new_tokens, self.tokenizer.pad_token_id, offset=int(self.is_encoder_decoder))
         self.train(was_training)
         if on_finish is not None:
             on_finish(len(prompts))
