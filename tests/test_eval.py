@@ -111,6 +111,8 @@ def test_eval_writes_every_file_with_the_documented_schema(evaluated):
     t = m["training"]
     assert t["train_samples"] == 1080 and t["samples_seen"] == 32 and t["wall_time_s"] > 0
     assert m["evaluation"]["wall_time_s"] > 0
+    budget = dict(m["evaluation"]["token_budget"])
+    assert budget.pop("cap") >= 8 and budget == {"per_row": "reference tokens + margin", "margin": 8, "empty_target": 2}
     report = (out / "report.md").read_text()
     for heading in ("## Parameters", "## Training", "## Signals (test)", "## Translate retention",
                     "## Robustness (test, execute)", "## Over checkpoints (test)"):

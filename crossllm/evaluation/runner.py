@@ -23,7 +23,8 @@ from crossllm.evaluation.common import EvaluationError, joint_range, parse_split
 from crossllm.evaluation.retention import retention_metrics, unsplit_reference
 from crossllm.evaluation.robustness import evaluate_robustness, load_patterns
 from crossllm.evaluation.sensitivity import command_sensitivity, text_sensitivity
-from crossllm.evaluation.signals_eval import SignalRun, make_judge, run_signal, score_signal, token_budgets
+from crossllm.evaluation.signals_eval import (EMPTY_TARGET_TOKENS, GENERATION_MARGIN, SignalRun, make_judge,
+                                              run_signal, score_signal, token_budgets)
 from crossllm.tasks import TASKS  # registers the built-in tasks
 
 SCHEMA_VERSION = 2
@@ -212,6 +213,8 @@ def evaluate_command(checkpoint, data=None, split="test", signals=None, robustne
                "training": training_info(metas[-1], run_cfg, dataset, run_dir),
                "evaluation": {"signals": ev.signals, "splits": splits, "limit": limit, "batch_size": batch_size,
                               "description_variant": 0, "robustness_patterns": pats if robustness else None,
+                              "token_budget": {"per_row": "reference tokens + margin", "margin": GENERATION_MARGIN,
+                                               "cap": ev.token_cap, "empty_target": EMPTY_TARGET_TOKENS},
                               "checkpoints_evaluated": len(paths), "wall_time_s": None},
                "checkpoints": curve}
     write_outputs(out_dir, metrics, final.runs, t0, dataset, ev.task.judged_signals)
