@@ -20,6 +20,9 @@ finished row's slot to the next prompt (continuous batching), and checks the tex
 ``--drafts`` adds, per ``--call-size``, one call given the frozen LLM's own outputs as drafts
 (what ``crossllm eval`` does for translate: ``crossllm/adapters/drafted.py``); those outputs
 are generated first, in the same process, and timed apart (``reference_seconds``).
+``--prefix`` times the frozen LLM's outputs as the evaluation computes them (one call with
+``--call-size`` rows in flight) with the prompts' shared prefix run once and with it run in every
+prefill (``greedy.SHARED_PREFIX_MIN`` out of reach), alternating, and checks the texts.
 """
 from __future__ import annotations
 
@@ -56,6 +59,27 @@ def _hf_generate():
 def _part(tokens, start: int, size: int):
     """The budget(s) of prompts ``start`` .. ``start + size``."""
     return tokens if isinstance(tokens, int) else tokens[start:start + size]
+
+
+def _time_prefix(model, prompts: list[str], tokens, size: int, repeats: int) -> dict:
+    import crossllm.adapters.greedy as greedy
+    from crossllm.evaluation.retention import _generate_unsplit_batched
+
+    share = greedy.SHARED_PREFIX_MIN
+    seconds, outputs = {}, {}
+    for _ in range(repeats):
+        for name, least in (("prefix_shared", share), ("prefix_in_every_prefill", 10 ** 9)):
+            greedy.SHARED_PREFIX_MIN = least
+            try:
+                t0 = time.perf_counter()
+                outputs[name] = _generate_unsplit_batched(model, prompts, tokens, size, False, "")[0]
+                seconds.setdefault(name, []).append(round(time.perf_counter() - t0, 2))
+            finally:
+                greedy.SHARED_PREFIX_MIN = share
+    tokenized = model.tokenizer(prompts)["input_ids"]
+    common = next((i for i in range(min(map(len, tokenized))) if len({row[i] for row in tokenized}) > 1), 0)
+    return {"reference_seconds": seconds, "texts_equal": outputs["prefix_shared"] == outputs["prefix_in_every_prefill"],
+            "prompt_tokens": sum(map(len, tokenized)), "shared_prefix_tokens": common}
 
 
 def _time_unsplit(model, prompts: list[str], tokens, size: int, repeats: int) -> dict:
@@ -106,6 +130,8 @@ def main() -> None:
                     help="time the frozen LLM's own outputs: HF's generate vs crossllm's greedy loop")
     ap.add_argument("--drafts", action="store_true",
                     help="also time one call per --call-size with the frozen LLM's outputs as drafts")
+    ap.add_argument("--prefix", action="store_true",
+                    help="time the frozen LLM's outputs with the prompts' shared prefix run once and in every prefill")
     ap.add_argument("--per-row", action="store_true",
                     help="each prompt's budget is its own reference + the margin, as `crossllm eval` sizes it "
                          "(default: the longest reference's for all, the earlier evaluation's budget)")
@@ -137,6 +163,10 @@ def main() -> None:
     seconds, outputs = {}, {}
     kinds = ["dynamic", "preallocated"] if args.cache == "both" else [args.cache]
     sizes = [int(c) for c in args.call_size.split(",")] if args.call_size else [len(prompts)]
+    if args.prefix:
+        _emit({"checkpoint": args.checkpoint, "prompts": len(prompts), "per_row_budget": args.per_row,
+               **_time_prefix(model, prompts, tokens, max(sizes), args.repeats), "machine": machine()}, args.json)
+        return
     if args.unsplit:
         _emit({"checkpoint": args.checkpoint, "prompts": len(prompts), "max_new_tokens": tokens,
                **_time_unsplit(model, prompts, tokens, max(sizes), args.repeats), "machine": machine()}, args.json)

@@ -216,3 +216,60 @@ def test_slots_on_a_cache_that_cannot_take_new_rows_run_in_groups(tiny_dir, monk
     got = greedy_generate(*args, on_rows=lambda rows, pos: passes.append(rows.tolist()), slots=3)
     assert torch.equal(got, want), (got, want)
     assert all(max(p) // 3 == min(p) // 3 for p in passes) and {max(p) // 3 for p in passes} == {0, 1, 2}, passes
+
+
+@pytest.mark.parametrize("family", DECODER_ONLY)
+def test_a_prefix_every_prompt_shares_is_run_once_with_the_same_outputs(family, tiny_dir, monkeypatch):
+    """A chat template's system message starts every prompt: with slots, the plain LLM runs it
+    once and each prefill starts from its keys/values (rows of every padding, a long prompt
+    arriving late, leading padding trimmed), and every row gets the tokens of one full batch."""
+    import crossllm.adapters.greedy as greedy
+
+    monkeypatch.setattr(greedy, "TRIM_AT", 2)
+    m = CrossModel.from_pretrained(str(tiny_dir(family))).eval()
+    system = "system: you are a helpful robot. user: "
+    tails = ["pull", "push red now", "the robot pushes the cube " * 3, "go", "slide the blue cube " * 2,
+             "describe", "repeat language: pull", "left"]
+    tb = m.tokenize([system + t for t in tails], left_pad=True)
+    eos = _stopping_token(m, tb, 12)
+    args = (m.llm, tb.input_ids, tb.attention_mask, m.adapter.positions(tb.attention_mask), 12,
+            m.tokenizer.pad_token_id, [eos])
+    want = greedy_generate(*args)  # one full batch: no queue, so no sharing (HF's own layers)
+    seen: list[int] = []
+    forward = m.llm.forward
+    monkeypatch.setattr(m.llm, "forward", lambda *a, **k: (seen.append(k["input_ids"].numel()), forward(*a, **k))[1])
+    got = greedy_generate(*args, slots=3)
+    shared = sum(seen)
+    assert torch.equal(got, want), (family, got, want)
+    prefix = len(m.tokenizer(system, add_special_tokens=False)["input_ids"])
+    assert prefix >= greedy.SHARED_PREFIX_MIN
+    seen.clear()
+    monkeypatch.setattr(greedy, "SHARED_PREFIX_MIN", 10 ** 6)
+    assert torch.equal(greedy_generate(*args, slots=3), want)
+    assert sum(seen) - shared >= (len(tails) - 1) * (prefix - 2), (sum(seen), shared, prefix)  # run once, not 8 times
+
+
+@pytest.mark.parametrize("family", DECODER_ONLY)
+def test_a_prefill_from_the_shared_prefix_gives_the_logits_of_the_whole_prompt(family, tiny_dir):
+    """The keys/values a prefill starts from sit where the whole prompt's would, in rows with
+    and without padding: the next-token logits equal those of running every token."""
+    import crossllm.adapters.greedy as greedy
+
+    m = CrossModel.from_pretrained(str(tiny_dir(family))).eval()
+    prompts = ["system: you are a helpful robot. user: " + t for t in ("go", "push the red cube now", "pull it")]
+    tb = m.tokenize(prompts, left_pad=True)
+    pos = m.adapter.positions(tb.attention_mask)
+    dec = greedy._SlotDecoder(m.llm, tb.input_ids, tb.attention_mask, pos, [4] * 3, m.tokenizer.pad_token_id,
+                              [0], None, None)
+    dec.share_prefix()
+    assert dec.prefix is not None
+    width = tb.input_ids.shape[1]
+    cache = greedy.preallocated_cache(m.llm.config, width, sliding_in_full=True)
+    done = dec.start_from_prefix(cache, tb.attention_mask)
+    assert greedy.SHARED_PREFIX_MIN <= done < int(tb.attention_mask.sum(1).min())
+    with torch.no_grad():
+        got = m.llm(input_ids=tb.input_ids[:, done:], attention_mask=tb.attention_mask, position_ids=pos[:, done:],
+                    cache=cache, use_cache=True).logits
+        want = m.llm(input_ids=tb.input_ids, attention_mask=tb.attention_mask, position_ids=pos).logits[:, done:]
+    real = tb.attention_mask[:, done:].bool()
+    torch.testing.assert_close(got[real], want[real], atol=1e-5, rtol=1e-4)

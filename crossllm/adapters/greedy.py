@@ -21,6 +21,11 @@ The KV cache is HF's ``DynamicCache`` with each full-attention layer in a buffer
 the whole generation (``_PreallocatedLayer``): HF's layer appends a token by ``torch.cat``,
 which allocates and copies the whole cache at every step (O(T²) memory traffic; 12–18 % of
 a SmolLM2 translate batch's time on CPU, docs/benchmarks.md).
+
+With slots and nothing injected per row (the plain LLM: evaluation's frozen reference), the
+tokens every prompt starts with, such as a chat template's system message (30 of SmolLM2's 54
+translate-prompt tokens on average), are run once; each prefill writes their keys/values into
+its rows of the cache and runs the rest of each prompt from there (``_SlotDecoder.share_prefix``).
 """
 from __future__ import annotations
 
@@ -155,6 +160,9 @@ REFILL_SHARE = 1 / 8
 # Leading cache positions that are padding for every live row are dropped once there are this
 # many: attention reads every position, padded or not.
 TRIM_AT = 64
+# A prefix of at least this many tokens that every prompt of a call starts with (a chat
+# template's system message) is run once, and each prefill starts from its keys/values.
+SHARED_PREFIX_MIN = 8
 
 
 def refillable(cache) -> bool:
@@ -261,6 +269,43 @@ class _SlotDecoder:
         self.written = torch.zeros(input_ids.shape[0], dtype=torch.long, device=device)
         self.prompt_len = attention_mask.long().sum(1)
         self.queue = list(range(input_ids.shape[0]))
+        self.prefix: list[tuple[Tensor, Tensor]] | None = None  # per layer: the shared prefix's keys, values
+
+    def share_prefix(self) -> None:
+        """Run the tokens every prompt starts with once (at most all but each prompt's last).
+
+        Only where nothing is injected per row (``on_rows`` unset: the plain LLM, e.g. the frozen
+        reference of evaluation), since above an inserted module the prefix's states depend on
+        the row. A prefill then starts from these keys/values (``prefill``), and a row's cache
+        is laid out as if its whole prompt had been run: the prefix's positions are its own."""
+        lengths = self.prompt_len
+        shortest = int(lengths.min())
+        if self.on_rows is not None or shortest <= SHARED_PREFIX_MIN:
+            return
+        start = self.ids.shape[1] - lengths  # left-padded: where each prompt begins
+        index = start[:, None] + torch.arange(shortest, device=self.ids.device)[None]
+        heads = self.ids.gather(1, index)  # each prompt's first `shortest` tokens
+        same = (heads == heads[:1]).all(0).long()
+        p = min(int(same.cumprod(0).sum()), shortest - 1)
+        if p < SHARED_PREFIX_MIN:
+            return
+        pos = self.pos.gather(1, index[:1, :p])
+        part = preallocated_cache(self.llm.config, p, sliding_in_full=True)
+        self.llm(input_ids=heads[:1, :p], attention_mask=torch.ones_like(heads[:1, :p]), position_ids=pos,
+                 cache=part, use_cache=True, logits_to_keep=1)
+        self.prefix = [(layer.keys, layer.values) for layer in part.layers]
+
+    def start_from_prefix(self, cache, mask: Tensor) -> int:
+        """Write the shared prefix into ``cache`` for a left-padded group (``mask``): in each row
+        it ends where the row's first prefix-length tokens end. Returns the columns it covers."""
+        p = self.prefix[0][0].shape[2]
+        pads = mask.shape[1] - mask.long().sum(1)  # leading padding per row
+        at = torch.arange(p, device=mask.device)[None] - pads[:, None]  # prefix token in each column, <0: padding
+        valid = (at >= 0)[:, None, :, None]
+        for layer, (keys, values) in zip(cache.layers, self.prefix):
+            take = lambda kv: torch.where(valid, kv[0][:, at.clamp(min=0)].transpose(0, 1), 0)  # noqa: E731
+            layer.update(take(keys), take(values))
+        return p
 
     def prefill(self, rows: list[int], cache) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Run the prompts of ``rows`` into ``cache``: their indices, mask, last position, first token."""
@@ -268,8 +313,9 @@ class _SlotDecoder:
         ids, mask, pos = _unpad(self.ids[index], self.mask[index], self.pos[index])
         if self.on_rows is not None:
             self.on_rows(index, pos)
-        logits = self.llm(input_ids=ids, attention_mask=mask, position_ids=pos, cache=cache, use_cache=True,
-                          logits_to_keep=1).logits[:, -1]
+        done = self.start_from_prefix(cache, mask) if self.prefix is not None else 0
+        logits = self.llm(input_ids=ids[:, done:], attention_mask=mask, position_ids=pos[:, done:], cache=cache,
+                          use_cache=True, logits_to_keep=1).logits[:, -1]
         return index, mask, pos[:, -1:], logits.argmax(-1)
 
     def record(self, rows: Tensor, tokens: Tensor) -> Tensor:
@@ -291,6 +337,8 @@ class _SlotDecoder:
         # without a queue (one batch) sliding-window layers stay HF's: what tests compare with HF's generate
         can_refill = bool(self.queue)  # greedy_generate checked that every layer can take a new row
         cache = preallocated_cache(self.llm.config, width + self.max_new, sliding_in_full=can_refill)
+        if can_refill:
+            self.share_prefix()
         rows, mask, pos, nxt = self.prefill(first, cache)
         live = ~self.record(rows, nxt)
         refill_at = max(1, int(slots * REFILL_SHARE))
