@@ -56,9 +56,11 @@ def _hf_generate():
         base.plain_greedy = own
 
 
-def _part(tokens, start: int, size: int):
-    """The budget(s) of prompts ``start`` .. ``start + size``."""
-    return tokens if isinstance(tokens, int) else tokens[start:start + size]
+def _part(tokens, start: int, size: int, n: int):
+    """The budget(s) of prompts ``start`` .. ``start + size`` of ``n``."""
+    from crossllm.adapters.budgets import take_budgets
+
+    return take_budgets(tokens, range(start, min(n, start + size)))
 
 
 def _time_prefix(model, prompts: list[str], tokens, size: int, repeats: int) -> dict:
@@ -91,7 +93,7 @@ def _time_unsplit(model, prompts: list[str], tokens, size: int, repeats: int) ->
             with ctx():
                 t0 = time.perf_counter()
                 outputs[name] = [t for i in range(0, len(prompts), size)
-                                 for t in generate_unsplit(model, prompts[i:i + size], _part(tokens, i, size))]
+                                 for t in generate_unsplit(model, prompts[i:i + size], _part(tokens, i, size, len(prompts)))]
                 seconds.setdefault(name, []).append(round(time.perf_counter() - t0, 2))
     return {"unsplit_seconds": seconds, "unsplit_texts_equal": outputs["hf_generate"] == outputs["crossllm_loop"]}
 
@@ -183,7 +185,7 @@ def main() -> None:
                 else:
                     outputs[name] = [t for i in range(0, len(prompts), size)
                                      for t in model.generate_text(prompts[i:i + size],
-                                                                  max_new_tokens=_part(tokens, i, size), **kw)]
+                                                                  max_new_tokens=_part(tokens, i, size, len(prompts)), **kw)]
                 seconds.setdefault(name, []).append(round(time.perf_counter() - t0, 2))
     extra = {}
     if args.drafts:

@@ -17,7 +17,7 @@ from torch import Tensor, nn
 
 from ..errors import ConfigError
 from ..registry import Registry
-from .budgets import cut_to_budgets, largest
+from .budgets import hf_generate
 from .greedy import eos_ids, greedy_generate, plain_greedy
 
 # A labelled batch's upper stack runs packed (one row, no padding) up to this many valid
@@ -190,10 +190,7 @@ class EncoderDecoderAdapter(SplitAdapter):
         from transformers.modeling_outputs import BaseModelOutput
 
         enc = BaseModelOutput(last_hidden_state=self.encoder_output(hidden, attention_mask))
-        budgets = gen_kwargs["max_new_tokens"]
-        out = self.llm.generate(encoder_outputs=enc, attention_mask=attention_mask,
-                                **{**gen_kwargs, "max_new_tokens": largest(budgets)})
-        return cut_to_budgets(out, budgets, gen_kwargs["pad_token_id"], offset=1)
+        return hf_generate(self.llm, offset=1, encoder_outputs=enc, attention_mask=attention_mask, **gen_kwargs)
 
 
 class DecoderOnlyAdapter(SplitAdapter):
@@ -296,9 +293,8 @@ class DecoderOnlyAdapter(SplitAdapter):
             return greedy_generate(self.llm, input_ids, attention_mask, self.positions(attention_mask),
                                    gen_kwargs["max_new_tokens"], gen_kwargs["pad_token_id"],
                                    eos_ids(self.llm, gen_kwargs), on_rows, slots, on_finish, drafts)
-        budgets = gen_kwargs["max_new_tokens"]
-        out = self.llm.generate(input_ids=input_ids, attention_mask=attention_mask,
-                                **{**gen_kwargs, "max_new_tokens": largest(budgets)})
+        out = hf_generate(self.llm, offset=input_ids.shape[1], input_ids=input_ids, attention_mask=attention_mask,
+                          **gen_kwargs)
         if on_finish is not None:
             on_finish(input_ids.shape[0])
-        return cut_to_budgets(out[:, input_ids.shape[1]:], budgets, gen_kwargs["pad_token_id"])
+        return out[:, input_ids.shape[1]:]

@@ -52,6 +52,14 @@ def take_budgets(max_new_tokens: int | Sequence[int], rows: Sequence[int]) -> in
     return [int(budgets[r]) for r in rows]
 
 
+def hf_generate(llm, max_new_tokens: int | Sequence[int], pad_token_id: int, offset: int, **kwargs) -> Tensor:
+    """HF's ``generate`` with one budget or one per row: it runs to the largest, and each row is
+    cut to its own (``offset``: the ids ahead of the new tokens in HF's output, the prompt of a
+    decoder-only model or an encoder-decoder's decoder start token)."""
+    out = llm.generate(max_new_tokens=largest(max_new_tokens), pad_token_id=pad_token_id, **kwargs)
+    return cut_to_budgets(out, max_new_tokens, pad_token_id, offset)
+
+
 def cut_to_budgets(ids: Tensor, max_new_tokens: int | Sequence[int], pad_token_id: int, offset: int = 0) -> Tensor:
     """(B, L) generated ids with each row's tokens past ``offset`` + its budget set to padding,
     and the columns no row fills any more dropped (``offset``: leading ids that are not new

@@ -235,7 +235,6 @@ def _drafted(llm, input_ids, attention_mask, positions, budgets: list[int], pad_
     eos = set(eos_token_ids)
     confirmed = verify_drafts(llm, input_ids, attention_mask, positions, drafts, budgets, pad_token_id,
                               eos_token_ids, on_rows)
-    confirmed = [toks[:max(0, b)] for toks, b in zip(confirmed, budgets)]
     open_rows = [r for r, toks in enumerate(confirmed) if not ended(toks, budgets[r], eos)]
     if on_finish is not None and len(confirmed) > len(open_rows):
         on_finish(len(confirmed) - len(open_rows))

@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from crossllm.adapters.budgets import cut_to_budgets, largest, row_budgets, take_budgets
+from crossllm.adapters.budgets import hf_generate, row_budgets, take_budgets
 from crossllm.adapters.drafted import clip
 from crossllm.adapters.greedy import eos_ids
 from crossllm.checkpoint import llm_fingerprint
@@ -51,9 +51,7 @@ def _unsplit_with_ids(model, prompts: list[str], max_new_tokens: int | Sequence[
     text = model.tokenize(prompts, left_pad=not model.is_encoder_decoder)
     with model.adapter_disabled():  # LoRA methods: the base LLM is the one with its adapter off
         if model.is_encoder_decoder:
-            ids = model.llm.generate(input_ids=text.input_ids, attention_mask=text.attention_mask,
-                                     **{**kw, "max_new_tokens": largest(max_new_tokens)})
-            ids = cut_to_budgets(ids, max_new_tokens, model.tokenizer.pad_token_id, offset=1)
+            ids = hf_generate(model.llm, offset=1, input_ids=text.input_ids, attention_mask=text.attention_mask, **kw)
             if on_finish is not None:
                 on_finish(len(prompts))
         else:  # no hook is in place: the adapter's loop runs the LLM as it is; new ids only
@@ -78,7 +76,7 @@ def _cache_file(model, prompts: list[str], max_new_tokens: int | Sequence[int]) 
                       "dtype": model.config.dtype, "llm": llm_fingerprint(model.llm), "prompts": prompts,
                       # version 2: rows in flight refill freed slots (greedy.py), so the batches differ;
                       # 3: the token ids are kept too
-                      "max_new_tokens": max_new_tokens if isinstance(max_new_tokens, int) else list(max_new_tokens),
+                      "max_new_tokens": take_budgets(max_new_tokens, range(len(prompts))),
                       "version": 3}, sort_keys=True)
     return default_cache_dir() / "unsplit" / f"{hashlib.sha256(key.encode()).hexdigest()[:32]}.json"
 

@@ -21,7 +21,7 @@ import torch
 from torch import Tensor, nn
 
 from ...action import ActionBatch, ActionDecoder, ActionEncoder
-from ...adapters.budgets import cut_to_budgets, largest
+from ...adapters.budgets import hf_generate
 from ...modeling import CrossModel, CrossOutput, generate_in_chunks
 from ...text import TextBatch
 from ..lora.mixin import LoRAMixin
@@ -168,11 +168,10 @@ class EarlyFusionModel(LoRAMixin, CrossModel):
         text = self.tokenize(prompts, left_pad=not self.is_encoder_decoder)
         embeds, mask, _, _ = self._fuse(text, self.soft_prompts(action))
         # with inputs_embeds only, HF returns just the new tokens for both kinds of model
-        ids = self.llm.generate(inputs_embeds=embeds, attention_mask=mask, max_new_tokens=largest(max_new_tokens),
-                                num_beams=num_beams, do_sample=False, pad_token_id=self.tokenizer.pad_token_id,
-                                **gen_kwargs)
         # an encoder-decoder's ids start with the decoder start token
-        ids = cut_to_budgets(ids, max_new_tokens, self.tokenizer.pad_token_id, offset=int(self.is_encoder_decoder))
+        ids = hf_generate(self.llm, max_new_tokens, self.tokenizer.pad_token_id, offset=int(self.is_encoder_decoder),
+                          inputs_embeds=embeds, attention_mask=mask, num_beams=num_beams, do_sample=False,
+                          **gen_kwargs)
         self.train(was_training)
         if on_finish is not None:
             on_finish(len(prompts))
