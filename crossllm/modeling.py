@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from contextlib import nullcontext
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
-from typing import Any, Callable, ClassVar, ContextManager, Sequence
+from typing import Any, Callable, ClassVar, ContextManager, Iterator, Sequence
 
 import numpy as np
 import torch
@@ -23,6 +23,7 @@ from .adapters.budgets import take_budgets
 from . import factory
 from .checkpoint import save_checkpoint
 from .loading import ResolvedLLM
+from .lower_memo import LowerMemo
 from .method_registry import spec_of_model
 from .schema import ModelConfig
 from .text import TextBatch, encode
@@ -147,21 +148,51 @@ class CrossModel(nn.Module):
         return out
 
     @torch.no_grad()
-    def lower_of_distinct(self, input_ids: Tensor, attention_mask: Tensor) -> Tensor:
-        """:meth:`lower_by_length` of a right-padded batch that runs each distinct row once:
-        evaluation batches repeat prompts (describe's is the same for every sample)."""
-        slot: dict[tuple[int, ...], int] = {}  # distinct row -> its index among the distinct rows
-        rows, which = [], []
-        for i, (row, n) in enumerate(zip(input_ids.tolist(), attention_mask.sum(1).tolist())):
-            key = tuple(row[:n])
-            if key not in slot:
-                slot[key] = len(rows)
-                rows.append(i)
-            which.append(slot[key])
-        if len(rows) == len(which):
-            return self.lower_by_length(input_ids, attention_mask)
-        rows_t = torch.tensor(rows, device=input_ids.device)
-        return self.lower_by_length(input_ids[rows_t], attention_mask[rows_t])[torch.tensor(which, device=input_ids.device)]
+    def lower_of_distinct(self, input_ids: Tensor, attention_mask: Tensor, left_pad: bool = False,
+                          prefixes: Sequence[int] | None = None) -> Tensor:
+        """:meth:`lower_by_length` of a padded batch (``left_pad``: padding in front) that runs
+        each distinct row once: evaluation batches repeat prompts (describe's is the same for
+        every sample). Inside :meth:`lower_states_reused`, a row met before is not run again;
+        ``prefixes``: per row, the length of its leading part that a later pass asks for on
+        its own (a prompt that runs here with its draft). Zeros at padding."""
+        width = input_ids.shape[1]
+        lengths = attention_mask.long().sum(1).tolist()
+        keys = [tuple(row[width - n:] if left_pad else row[:n]) for row, n in zip(input_ids.tolist(), lengths)]
+        memo = getattr(self, "_lower_memo", None)
+        found = {k: None if memo is None else memo.get(k) for k in dict.fromkeys(keys)}
+        missing = [k for k, states in found.items() if states is None]
+        if missing:  # right-padded, as lower_by_length takes them
+            ids = input_ids.new_zeros((len(missing), max(map(len, missing))))
+            mask = attention_mask.new_zeros(ids.shape)
+            for i, k in enumerate(missing):
+                ids[i, :len(k)] = torch.as_tensor(k, dtype=ids.dtype)
+                mask[i, :len(k)] = 1
+            hidden = self.lower_by_length(ids, mask)
+            cut = dict(zip(keys, prefixes or ()))
+            for i, k in enumerate(missing):
+                found[k] = hidden[i, :len(k)]
+                if memo is not None:
+                    memo.put(k, found[k].clone(), prefixes=[cut[k]] if k in cut else ())
+        first = next(iter(found.values()))
+        out = first.new_zeros(*input_ids.shape, first.shape[-1])
+        for r, (k, n) in enumerate(zip(keys, lengths)):
+            if left_pad:
+                out[r, width - n:] = found[k]
+            else:
+                out[r, :n] = found[k]
+        return out
+
+    @contextmanager
+    def lower_states_reused(self) -> Iterator[None]:
+        """Inside, :meth:`lower_of_distinct` keeps the frozen lower stack's states of each token
+        sequence it runs and reuses them (``lower_memo.py``): evaluation runs a translate
+        prompt with its draft and then again for its trajectory, and execute's prompts again
+        for its sensitivity. Nothing below the split may change inside."""
+        self._lower_memo = LowerMemo()
+        try:
+            yield
+        finally:
+            self._lower_memo = None
 
     def forward(self, text: TextBatch, action: ActionBatch, lower: Tensor | None = None,
                 logits: bool | str = True, joints: bool = True) -> "CrossOutput":

@@ -87,18 +87,19 @@ def test_cmt_generation_with_the_frozen_llms_output_as_drafts(family, tiny_dir):
     unsplit = m.adapter.generate(tb.input_ids, tb.attention_mask, max_new_tokens=10,
                                  pad_token_id=m.tokenizer.pad_token_id, eos_token_id=eos)
     drafts = _rows(unsplit, eos)
-    steps = []
-    forward = m.llm.forward
+    steps, checks = [], []  # the LLM's decoding passes (tokens per row); the checks' passes
+    forward, upper = m.llm.forward, m.adapter.upper_logits
     m.llm.forward = lambda *a, **k: (steps.append(k["input_ids"].shape[1]), forward(*a, **k))[1]
+    m.adapter.upper_logits = lambda h, *a, **k: (checks.append(h.shape[1]), upper(h, *a, **k))[1]
     at_rest = m.generate_text(prompts, max_new_tokens=10, eos_token_id=eos, drafts=drafts, batch_size=3)
-    assert min(steps) > 1, steps  # confirmed in verification passes alone
+    assert checks and not steps, (checks, steps)  # confirmed in verification passes alone
     assert at_rest == [t.strip() for t in m.tokenizer.batch_decode(unsplit, skip_special_tokens=True)]
     action = m.rest_action(len(prompts))
     action.features.add_(torch.randn(action.features.shape, generator=g))
     want = m.generate_text(prompts, action, max_new_tokens=10, eos_token_id=eos)
     assert want != at_rest  # the drafts are wrong for some rows
     for slots in (None, 3):
-        steps.clear()
+        steps.clear(), checks.clear()
         assert m.generate_text(prompts, action, max_new_tokens=10, eos_token_id=eos, drafts=drafts,
                                batch_size=slots) == want
-        assert 1 in steps
+        assert checks and 1 in steps

@@ -9,7 +9,7 @@ hook that injects the CMT during decoding) is shared here.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from typing import Callable, ClassVar, Iterator, Sequence
 
 import torch
@@ -18,6 +18,8 @@ from torch import Tensor, nn
 from ..errors import ConfigError
 from ..registry import Registry
 from .budgets import hf_generate
+from .drafted import LogitsAt
+from .split_states import SplitStates
 from .greedy import eos_ids, greedy_generate, plain_greedy
 
 # A labelled batch's upper stack runs packed (one row, no padding) up to this many valid
@@ -283,16 +285,21 @@ class DecoderOnlyAdapter(SplitAdapter):
     def generate(self, input_ids: Tensor, attention_mask: Tensor,
                  on_rows: Callable[[Tensor, Tensor], None] | None = None, slots: int | None = None,
                  on_finish: Callable[[int], None] | None = None,
-                 drafts: Sequence[Sequence[int]] | None = None, **gen_kwargs) -> Tensor:
+                 drafts: Sequence[Sequence[int]] | None = None, logits_at: LogitsAt | None = None,
+                 record: SplitStates | None = None, **gen_kwargs) -> Tensor:
         """New ids only (the prompt is cut off). Plain greedy decoding drops each row from the
         batch once it has ended, or with ``slots`` hands its slot to the next prompt, and
         checks ``drafts`` (guessed new ids per row) before decoding (``greedy.py``; ``on_rows``
-        is told which rows are in each pass); beams, sampling and logits processors are HF's
-        ``generate``, on the whole batch (``slots`` and ``drafts`` unused: see ``refills``)."""
+        is told which rows are in each pass, ``logits_at`` computes a check's pass); beams,
+        sampling and logits processors are HF's ``generate``, on the whole batch (``slots``,
+        ``drafts`` and ``record`` unused: see ``refills``). ``record`` keeps each row's states
+        at the split as the loop runs (``split_states.py``)."""
         if self.refills(gen_kwargs):
-            return greedy_generate(self.llm, input_ids, attention_mask, self.positions(attention_mask),
-                                   gen_kwargs["max_new_tokens"], gen_kwargs["pad_token_id"],
-                                   eos_ids(self.llm, gen_kwargs), on_rows, slots, on_finish, drafts)
+            with self.inject(record.see) if record is not None else nullcontext():
+                return greedy_generate(self.llm, input_ids, attention_mask, self.positions(attention_mask),
+                                       gen_kwargs["max_new_tokens"], gen_kwargs["pad_token_id"],
+                                       eos_ids(self.llm, gen_kwargs), on_rows, slots, on_finish, drafts, logits_at,
+                                       record)
         out = hf_generate(self.llm, offset=input_ids.shape[1], input_ids=input_ids, attention_mask=attention_mask,
                           **gen_kwargs)
         if on_finish is not None:

@@ -14,6 +14,7 @@ fixed draft (HF's assisted generation makes the same test on an assistant model'
 """
 from __future__ import annotations
 
+import functools
 import itertools
 from collections.abc import Callable, Sequence
 
@@ -21,6 +22,10 @@ import torch
 from torch import Tensor, nn
 
 from .budgets import row_budgets
+
+# ``logits_at(ids, mask, positions, rows, wanted)``: the logits (N, V) at the N positions where
+# the (B, W) bool ``wanted`` is set, of a pass over the left-padded ``ids`` of batch rows ``rows``
+LogitsAt = Callable[[Tensor, Tensor, Tensor, Tensor, Tensor], Tensor]
 
 # A verification pass runs on about this many padded tokens (rows of similar total length),
 # and holds at most this many logits (SmolLM2's 49 k vocabulary: 16 rows of 160 drafted
@@ -67,49 +72,67 @@ def append_tokens(input_ids: Tensor, attention_mask: Tensor, positions: Tensor, 
 def verify_drafts(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, positions: Tensor,
                   drafts: Sequence[Sequence[int]], max_new_tokens: int | Sequence[int], pad_token_id: int,
                   eos_token_ids: list[int], on_rows: Callable[[Tensor, Tensor], None] | None = None,
-                  max_tokens: int = DRAFT_CHUNK_TOKENS, max_logits: int = DRAFT_CHUNK_LOGITS) -> list[list[int]]:
+                  max_tokens: int = DRAFT_CHUNK_TOKENS, max_logits: int = DRAFT_CHUNK_LOGITS,
+                  logits_at: LogitsAt | None = None) -> list[list[int]]:
     """Per row of a left-padded batch, the greedy tokens its draft confirms (module doc): at
     least one token, at most ``max_new_tokens`` (one int, or one per row); a row with an empty
     draft gets none (nothing to check). ``on_rows(rows, positions)`` is told the rows of each
-    pass, as in greedy.py."""
+    pass, as in greedy.py. ``logits_at``: how a pass is computed (default: ``llm``'s forward
+    pass, the head on the checked positions only); a split model gives its own, which can
+    reuse what it has computed below the split (``CrossModel.lower_states_reused``)."""
     eos = set(eos_token_ids)
     lengths = attention_mask.long().sum(1).tolist()
     budgets = row_budgets(max_new_tokens, len(drafts))
     guesses = [clip(d, b, eos) for d, b in zip(drafts, budgets)]
-    order = sorted((r for r in range(len(guesses)) if guesses[r]), key=lambda r: -(lengths[r] + len(guesses[r])))
+    # the tokens each pass runs: a guess that ends its row (EOS, its budget) without its last
+    # token, since nothing reads what would follow it (and the sequence is then the one its
+    # greedy decoding ran, whose lower-stack states the frozen reference may have kept)
+    runs = [g[:-1] if ended(g, b, eos) else g for g, b in zip(guesses, budgets)]
+    order = sorted((r for r in range(len(guesses)) if guesses[r]), key=lambda r: -(lengths[r] + len(runs[r])))
     head = llm.get_output_embeddings()
     vocab = int(head.weight.shape[0]) if head is not None else int(llm.config.get_text_config().vocab_size)
     confirmed: list[list[int]] = [[] for _ in guesses]
     start = 0
     while start < len(order):
-        width = lengths[order[start]] + len(guesses[order[start]])  # sorted: the chunk's longest
+        width = lengths[order[start]] + len(runs[order[start]])  # sorted: the chunk's longest
         rows = order[start:start + max(1, max_tokens // width)]
-        longest = 1 + max(len(guesses[r]) for r in rows)
+        longest = 1 + max(len(runs[r]) for r in rows)
         rows = rows[:max(1, max_logits // (longest * vocab))]
         start += len(rows)
-        keep = 1 + max(len(guesses[r]) for r in rows)  # the positions HF hands to the head
-        ids, mask, pos = append_tokens(input_ids, attention_mask, positions, rows, [guesses[r] for r in rows],
+        ids, mask, pos = append_tokens(input_ids, attention_mask, positions, rows, [runs[r] for r in rows],
                                        pad_token_id)
+        index = torch.tensor(rows, dtype=torch.long, device=input_ids.device)
         if on_rows is not None:
-            on_rows(torch.tensor(rows, dtype=torch.long, device=input_ids.device), pos)
-        # left-padded: each row's guessed tokens, and the position before them, end the sequence;
-        # the head reads those positions only (selected on its input, so that whatever the
-        # family does after it, such as Gemma's soft-capping, stays HF's own)
-        sizes = [len(guesses[r]) + 1 for r in rows]
-        wanted = torch.arange(keep, device=ids.device)[None] >= keep - torch.tensor(sizes, device=ids.device)[:, None]
-        handle = head.register_forward_pre_hook(lambda _m, args: (args[0][wanted],)) if head is not None else None
-        try:
-            logits = llm(input_ids=ids, attention_mask=mask, position_ids=pos, use_cache=False,
-                         logits_to_keep=keep).logits
-        finally:
-            if handle is not None:
-                handle.remove()
-        flat = (logits if handle is not None else logits[wanted]).argmax(-1).tolist()
+            on_rows(index, pos)
+        # left-padded: each row's guessed tokens, and the position before them, end the sequence
+        sizes = [len(runs[r]) + 1 for r in rows]
+        wanted = torch.arange(ids.shape[1], device=ids.device)[None] >= \
+            ids.shape[1] - torch.tensor(sizes, device=ids.device)[:, None]
+        flat = (logits_at or functools.partial(llm_logits_at, llm))(ids, mask, pos, index, wanted).argmax(-1).tolist()
         for off, size, r in zip(itertools.accumulate(sizes, initial=0), sizes, rows):
             guess = guesses[r]
             argmax = flat[off:off + size]  # argmax[t]: the token after the guess's first t
             k = 0
-            while k < len(guess) and argmax[k] == guess[k]:
+            while k < len(argmax) and k < len(guess) and argmax[k] == guess[k]:
                 k += 1
-            confirmed[r] = clip(guess[:k] + [argmax[k]], budgets[r], eos)
+            confirmed[r] = clip(guess[:k] + argmax[k:k + 1], budgets[r], eos)  # all of an ending guess: itself
     return confirmed
+
+
+def llm_logits_at(llm: nn.Module, ids: Tensor, mask: Tensor, positions: Tensor, _rows: Tensor,
+                  wanted: Tensor) -> Tensor:
+    """``LogitsAt`` of the LLM's own forward pass (with whatever hooks are in place). HF hands
+    the head the last positions any row wants; the head reads the wanted ones only (selected on
+    its input, so that whatever the family does after it, such as Gemma's soft-capping, stays
+    HF's own)."""
+    keep = ids.shape[1] - int(wanted.long().argmax(1).min())  # columns from the first wanted one
+    wanted = wanted[:, -keep:]
+    head = llm.get_output_embeddings()
+    handle = head.register_forward_pre_hook(lambda _m, args: (args[0][wanted],)) if head is not None else None
+    try:
+        logits = llm(input_ids=ids, attention_mask=mask, position_ids=positions, use_cache=False,
+                     logits_to_keep=keep).logits
+    finally:
+        if handle is not None:
+            handle.remove()
+    return logits if handle is not None else logits[wanted]

@@ -36,7 +36,8 @@ import torch
 from torch import Tensor, nn
 
 from .budgets import cut_to_budgets, row_budgets
-from .drafted import append_tokens, clip, ended, verify_drafts
+from .drafted import LogitsAt, append_tokens, clip, ended, verify_drafts
+from .split_states import SplitStates
 
 # generate() arguments the loop implements; any other one goes to HF's generate
 HANDLED = frozenset({"max_new_tokens", "num_beams", "do_sample", "pad_token_id", "eos_token_id"})
@@ -184,7 +185,8 @@ def greedy_generate(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, p
                     max_new_tokens: int | Sequence[int], pad_token_id: int, eos_token_ids: list[int],
                     on_rows: Callable[[Tensor, Tensor], None] | None = None, slots: int | None = None,
                     on_finish: Callable[[int], None] | None = None,
-                    drafts: Sequence[Sequence[int]] | None = None) -> Tensor:
+                    drafts: Sequence[Sequence[int]] | None = None, logits_at: LogitsAt | None = None,
+                    record: SplitStates | None = None) -> Tensor:
     """(B, ≤ max_new_tokens) new ids, left-padded prompts in, padding after each row's EOS.
     ``max_new_tokens``: one budget for every row, or one per row (``budgets.py``): a row stops
     at its own, as if it were decoded alone.
@@ -202,15 +204,20 @@ def greedy_generate(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, p
     is told each time ``n`` rows have ended (progress bars).
 
     ``drafts``: a guess of each row's new token ids (an empty one: no guess). The guesses are
-    checked in prefill-sized passes first (``drafted.py``) and decoding goes on where one
-    fails; the output is the same whatever they are, only the work differs."""
+    checked in prefill-sized passes first (``drafted.py``; ``logits_at``: how such a pass is
+    computed, default ``llm``'s forward) and decoding goes on where one fails; the output is
+    the same whatever they are, only the work differs.
+
+    ``record``: told which rows and columns each pass runs, so that a hook at the split block
+    can keep each row's states there (``split_states.py``; with slots, where every layer can
+    take a new row, and no drafts: elsewhere it is told nothing)."""
     batch = input_ids.shape[0]
     budgets = row_budgets(max_new_tokens, batch)
     if batch == 0 or max(budgets) <= 0:
         return input_ids.new_full((batch, 0), pad_token_id)
     if drafts is not None:
         return _drafted(llm, input_ids, attention_mask, positions, budgets, pad_token_id, eos_token_ids,
-                        on_rows, slots, on_finish, drafts)
+                        on_rows, slots, on_finish, drafts, logits_at)
     slots = batch if slots is None else max(1, min(int(slots), batch))
     if slots < batch and not refillable(preallocated_cache(llm.config, 1, sliding_in_full=True)):
         outs = []
@@ -222,19 +229,19 @@ def greedy_generate(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, p
         width = max(o.shape[1] for o in outs)
         return torch.cat([torch.nn.functional.pad(o, (0, width - o.shape[1]), value=pad_token_id) for o in outs])
     out = _SlotDecoder(llm, input_ids, attention_mask, positions, budgets, pad_token_id, eos_token_ids,
-                       on_rows, on_finish).run(slots)
+                       on_rows, on_finish, record).run(slots)
     return cut_to_budgets(out, budgets, pad_token_id)  # a row with budget 0 still got its first token
 
 
 def _drafted(llm, input_ids, attention_mask, positions, budgets: list[int], pad_token_id, eos_token_ids,
-             on_rows, slots, on_finish, drafts) -> Tensor:
+             on_rows, slots, on_finish, drafts, logits_at) -> Tensor:
     """``greedy_generate`` with drafts: the confirmed tokens, then plain decoding for the rows
     they do not end, from their prompt and confirmed tokens (each row up to its own budget)."""
     if len(drafts) != input_ids.shape[0]:
         raise ValueError(f"{len(drafts)} drafts for {input_ids.shape[0]} prompts: give one per prompt (empty: no guess)")
     eos = set(eos_token_ids)
     confirmed = verify_drafts(llm, input_ids, attention_mask, positions, drafts, budgets, pad_token_id,
-                              eos_token_ids, on_rows)
+                              eos_token_ids, on_rows, logits_at=logits_at)
     open_rows = [r for r, toks in enumerate(confirmed) if not ended(toks, budgets[r], eos)]
     if on_finish is not None and len(confirmed) > len(open_rows):
         on_finish(len(confirmed) - len(open_rows))
@@ -258,8 +265,9 @@ class _SlotDecoder:
     tokens written so far, and the prompts still waiting for a slot."""
 
     def __init__(self, llm, input_ids, attention_mask, positions, budgets: list[int], pad_token_id, eos_token_ids,
-                 on_rows, on_finish):
+                 on_rows, on_finish, record: SplitStates | None = None):
         self.llm, self.ids, self.mask, self.pos = llm, input_ids, attention_mask, positions
+        self.split_states = record
         self.max_new, self.pad, self.on_rows, self.on_finish = max(budgets), pad_token_id, on_rows, on_finish
         device = input_ids.device
         self.budget = torch.tensor(budgets, dtype=torch.long, device=device)
@@ -293,6 +301,8 @@ class _SlotDecoder:
         self.llm(input_ids=heads[:1, :p], attention_mask=torch.ones_like(heads[:1, :p]), position_ids=pos,
                  cache=part, use_cache=True, logits_to_keep=1)
         self.prefix = [(layer.keys, layer.values) for layer in part.layers]
+        if self.split_states is not None:
+            self.split_states.shared_prefix()
 
     def start_from_prefix(self, cache, mask: Tensor) -> int:
         """Write the shared prefix into ``cache`` for a left-padded group (``mask``): in each row
@@ -315,6 +325,8 @@ class _SlotDecoder:
         done = self.start_from_prefix(cache, mask) if self.prefix is not None else 0
         logits = self.llm(input_ids=ids[:, done:], attention_mask=mask, position_ids=pos[:, done:], cache=cache,
                           use_cache=True, logits_to_keep=1).logits[:, -1]
+        if self.split_states is not None:
+            self.split_states.prefill(index, mask, done)
         return index, mask, pos[:, -1:], logits.argmax(-1)
 
     def record(self, rows: Tensor, tokens: Tensor) -> Tensor:
@@ -377,6 +389,8 @@ class _SlotDecoder:
                 self.on_rows(rows, pos)
             logits = self.llm(input_ids=nxt[:, None], attention_mask=mask, position_ids=pos, cache=cache,
                               use_cache=True, logits_to_keep=1).logits[:, -1]
+            if self.split_states is not None:
+                self.split_states.step(rows, live)
             nxt = logits.argmax(-1)
             ended = self.record(rows[live], nxt[live])
             live[live.clone()] = ~ended

@@ -20,6 +20,7 @@ from tqdm.auto import tqdm
 from crossllm.adapters.budgets import hf_generate, row_budgets, take_budgets
 from crossllm.adapters.drafted import clip
 from crossllm.adapters.greedy import eos_ids
+from crossllm.adapters.split_states import SplitStates
 from crossllm.checkpoint import llm_fingerprint
 from crossllm.data.fetch import default_cache_dir
 from crossllm.evaluation.common import write_json
@@ -49,19 +50,38 @@ def _unsplit_with_ids(model, prompts: list[str], max_new_tokens: int | Sequence[
                                    prompts, None, batch_size, on_finish, max_new_tokens=max_new_tokens)
         return texts, none
     text = model.tokenize(prompts, left_pad=not model.is_encoder_decoder)
+    record = None
     with model.adapter_disabled():  # LoRA methods: the base LLM is the one with its adapter off
         if model.is_encoder_decoder:
             ids = hf_generate(model.llm, offset=1, input_ids=text.input_ids, attention_mask=text.attention_mask, **kw)
             if on_finish is not None:
                 on_finish(len(prompts))
         else:  # no hook is in place: the adapter's loop runs the LLM as it is; new ids only
+            memo = getattr(model, "_lower_memo", None)  # CrossModel.lower_states_reused
+            record = None if memo is None else SplitStates(len(prompts))
             ids = model.adapter.generate(text.input_ids, text.attention_mask, slots=batch_size,
-                                         on_finish=on_finish, **kw)
+                                         on_finish=on_finish, record=record, **kw)
     texts = [s.strip() for s in model.tokenizer.batch_decode(ids, skip_special_tokens=True)]
     if model.is_encoder_decoder:
         return texts, none
     eos = set(eos_ids(model.llm, kw))
-    return texts, [clip(row, b, eos) for row, b in zip(ids.tolist(), row_budgets(max_new_tokens, len(prompts)))]
+    new = [clip(row, b, eos) for row, b in zip(ids.tolist(), row_budgets(max_new_tokens, len(prompts)))]
+    if record is not None:
+        _keep_lower_states(memo, record, text, new)
+    return texts, new
+
+
+def _keep_lower_states(memo, record: SplitStates, text, new: list[list[int]]) -> None:
+    """Hand the split model what decoding computed below the split: each prompt followed by its
+    new tokens but the last, the sequence its drafted check runs (``drafted.verify_drafts``),
+    and the prompt alone, which its trajectory pass runs. Nothing there differs between the
+    frozen LLM and the split model (no CMT below the split, a LoRA method's adapter above it)."""
+    width = text.input_ids.shape[1]
+    for r, (row, n, tokens) in enumerate(zip(text.input_ids.tolist(), text.attention_mask.sum(1).tolist(), new)):
+        seq = row[width - n:] + tokens[:-1]
+        states = record.states(r)
+        if tokens and states.shape[0] == len(seq):  # none where the loop did not record (no slots)
+            memo.put(seq, states, prefixes=[n])
 
 
 def _cache_file(model, prompts: list[str], max_new_tokens: int | Sequence[int]) -> Path | None:

@@ -68,7 +68,8 @@ class Evaluator:
         self._unsplit: dict[str, tuple[list[str], list[list[int]]]] = {}
 
     def evaluate(self, model) -> CheckpointEval:
-        with model.action_encodings_reused():  # the same samples' actions under many prompts
+        # the same samples' actions under many prompts, the same prompts in several passes
+        with model.action_encodings_reused(), model.lower_states_reused():
             return self._evaluate(model)
 
     def _evaluate(self, model) -> CheckpointEval:

@@ -51,6 +51,7 @@ class _DecodeState:
     def __init__(self, memory: ActionMemory, prompt_positions: Tensor):
         self.full = self.memory = memory
         self.rows: Tensor | None = None
+        self.injecting = True  # False: the CMT's hook passes the split's states on unchanged
         self.tracker = _PositionTracker(prompt_positions)
         self.positions: Tensor | None = None
 
@@ -200,8 +201,21 @@ class CMTModel(CrossModel):
                 on_finish(len(prompts))
         else:
             state = _DecodeState(memory, self.positions(text.attention_mask))
-            with self.adapter.inject(lambda hs: self.cmt(hs, *state.cmt_inputs(hs))[0]):
+            prompt_lengths = text.attention_mask.long().sum(1)
+
+            def draft_logits(ids: Tensor, mask: Tensor, pos: Tensor, rows: Tensor, wanted: Tensor) -> Tensor:
+                """A drafted check's pass from the lower stack's states, which the prompt's
+                trajectory pass can then reuse (``lower_states_reused``)."""
+                state.injecting = False  # the split block's hook stays out of the lower stack
+                try:
+                    low = self.lower_of_distinct(ids, mask, left_pad=True, prefixes=prompt_lengths[rows].tolist())
+                finally:
+                    state.injecting = True
+                hidden, _ = self.cmt(low, pos, memory.select(rows), mask)
+                return self.adapter.upper_logits(hidden, mask, rows=wanted)
+
+            with self.adapter.inject(lambda hs: self.cmt(hs, *state.cmt_inputs(hs))[0] if state.injecting else hs):
                 ids = self.adapter.generate(text.input_ids, text.attention_mask, on_rows=state, slots=batch_size,
-                                            on_finish=on_finish, drafts=drafts, **kw)
+                                            on_finish=on_finish, drafts=drafts, logits_at=draft_logits, **kw)
         self.train(was_training)
         return [s.strip() for s in self.tokenizer.batch_decode(ids, skip_special_tokens=True)]

@@ -1,0 +1,71 @@
+"""The frozen lower stack's states of token sequences an evaluation has met, kept for reuse.
+
+Below the split nothing trains and nothing is injected, and attention is causal, so a token's
+states there depend on that token and the ones before it only: not on the action, the batch, or
+what comes after. An evaluation runs the same sequences through that stack more than once.
+Translate's drafted check runs each prompt followed by its draft, and the trajectory pass then
+runs the prompt again; execute's prompts come back in its sensitivity pass. A sequence's states
+also serve every sequence it starts with, which the producer names (``put(..., prefixes=)``).
+
+Reused states are those of another pass, whose batch had another shape; they agree with a fresh
+computation to float rounding (tests/test_lower_memo.py), not bit for bit.
+"""
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Iterable, Sequence
+
+from torch import Tensor
+
+# At most this many bytes of states are kept (SmolLM2: the 360 test translations' prompts and
+# drafts, about 95 tokens each of 576 floats, take 80 MB).
+LOWER_MEMO_BYTES = 1 << 29
+
+
+class LowerMemo:
+    """Token sequence -> its (n, H) states at the split. What was used least recently goes
+    first: a tensor with every prefix that views it."""
+
+    def __init__(self, max_bytes: int = LOWER_MEMO_BYTES):
+        self.max_bytes = max_bytes
+        self._states: dict[tuple[int, ...], Tensor] = {}
+        self._owner: dict[tuple[int, ...], tuple[int, ...]] = {}  # key -> the key whose tensor it views
+        self._used: OrderedDict[tuple[int, ...], int] = OrderedDict()  # owner -> bytes, least recent first
+        self.hits = self.misses = 0
+
+    def __len__(self) -> int:
+        return len(self._states)
+
+    def get(self, tokens: Sequence[int]) -> Tensor | None:
+        key = tuple(tokens)
+        states = self._states.get(key)
+        if states is None:
+            self.misses += 1
+            return None
+        self.hits += 1
+        self._used.move_to_end(self._owner[key])
+        return states
+
+    def put(self, tokens: Sequence[int], states: Tensor, prefixes: Iterable[int] = ()) -> None:
+        """Keep ``states`` (len(tokens), H) for ``tokens``, and its first k rows for each k of
+        ``prefixes`` (views: no more memory)."""
+        key = tuple(tokens)
+        if states.shape[0] != len(key):
+            raise ValueError(f"{states.shape[0]} states for {len(key)} tokens")
+        states = states.detach()
+        self._drop(key)
+        self._states[key], self._owner[key] = states, key
+        self._used[key] = states.numel() * states.element_size()
+        for k in prefixes:
+            if 0 < k < len(key) and key[:k] not in self._states:
+                self._states[key[:k]], self._owner[key[:k]] = states[:k], key
+        while len(self._used) > 1 and sum(self._used.values()) > self.max_bytes:
+            self._drop(next(iter(self._used)))
+
+    def _drop(self, owner: tuple[int, ...]) -> None:
+        """Forget ``owner``'s tensor and every key that views it."""
+        if owner not in self._used:
+            return
+        for key in [k for k, o in self._owner.items() if o == owner]:
+            del self._states[key], self._owner[key]
+        del self._used[owner]
