@@ -72,13 +72,13 @@ def test_drafts_must_match_the_prompts(tiny_dir):
         greedy_generate(*args, drafts=[[1], [2], [3]])
 
 
-@pytest.mark.parametrize("family", ["llama", "gemma3_text"])
-def test_cmt_generation_with_the_frozen_llms_output_as_drafts(family, tiny_dir):
-    """The evaluation's translate case: at rest a null-baseline CMT is its frozen LLM, so the
-    unsplit output confirms every row in one pass; with a different action per row the same
-    drafts are partly wrong, and the texts still equal plain decoding's, slots or not."""
+def translate_case(family, tiny_dir, seed: int):
+    """Evaluation's translate case on a tiny model: a null-baseline CMT with a random residual
+    (at rest it is its frozen LLM, under an action it is not), 8 prompts, a stopping token that
+    ends some rows early, and the frozen LLM's 10-token outputs. Returns the model, a generator
+    for actions, the prompts, the token and the outputs."""
     m = CrossModel.from_pretrained(str(tiny_dir(family)), cmt={"null_baseline": True}).eval()
-    g = torch.Generator().manual_seed(1)
+    g = torch.Generator().manual_seed(seed)
     with torch.no_grad():
         m.cmt.residual.weight.copy_(torch.randn(m.cmt.residual.weight.shape, generator=g) * 0.5)
     prompts = [PROMPTS[i % 4] + " now" * (i // 4) for i in range(8)]
@@ -86,6 +86,15 @@ def test_cmt_generation_with_the_frozen_llms_output_as_drafts(family, tiny_dir):
     eos = _stopping_token(m, tb, 10)
     unsplit = m.adapter.generate(tb.input_ids, tb.attention_mask, max_new_tokens=10,
                                  pad_token_id=m.tokenizer.pad_token_id, eos_token_id=eos)
+    return m, g, prompts, eos, unsplit
+
+
+@pytest.mark.parametrize("family", ["llama", "gemma3_text"])
+def test_cmt_generation_with_the_frozen_llms_output_as_drafts(family, tiny_dir):
+    """The evaluation's translate case: at rest a null-baseline CMT is its frozen LLM, so the
+    unsplit output confirms every row in one pass; with a different action per row the same
+    drafts are partly wrong, and the texts still equal plain decoding's, slots or not."""
+    m, g, prompts, eos, unsplit = translate_case(family, tiny_dir, seed=1)
     drafts = _rows(unsplit, eos)
     steps, checks = [], []  # the LLM's decoding passes (tokens per row); the checks' passes
     forward, upper = m.llm.forward, m.adapter.upper_logits

@@ -10,7 +10,7 @@ import torch
 from crossllm import CrossModel
 from crossllm.lower_memo import LowerMemo
 
-from test_drafted import _rows
+from test_drafted import _rows, translate_case
 from test_greedy import PROMPTS, _stopping_token
 
 
@@ -76,15 +76,7 @@ def test_trajectories_after_a_drafted_check_reuse_its_prompts(family, tiny_dir):
     """Evaluation's translate signal: the drafted check runs each prompt with its draft, and
     the trajectory pass then finds the prompts' states; texts and trajectories are those of a
     model without the memo (the states come from a batch of another shape: equal to rounding)."""
-    m = CrossModel.from_pretrained(str(tiny_dir(family)), cmt={"null_baseline": True}).eval()
-    g = torch.Generator().manual_seed(3)
-    with torch.no_grad():
-        m.cmt.residual.weight.copy_(torch.randn(m.cmt.residual.weight.shape, generator=g) * 0.5)
-    prompts = [PROMPTS[i % 4] + " now" * (i // 4) for i in range(8)]
-    tb = m.tokenize(prompts, left_pad=True)
-    eos = _stopping_token(m, tb, 10)
-    unsplit = m.adapter.generate(tb.input_ids, tb.attention_mask, max_new_tokens=10,
-                                 pad_token_id=m.tokenizer.pad_token_id, eos_token_id=eos)
+    m, g, prompts, eos, unsplit = translate_case(family, tiny_dir, seed=3)
     action = m.rest_action(len(prompts))
     action.features.add_(torch.randn(action.features.shape, generator=g))
     want_text = m.generate_text(prompts, action, max_new_tokens=10, eos_token_id=eos)
@@ -122,10 +114,7 @@ def test_the_frozen_references_decoding_hands_its_lower_states_to_the_drafted_ch
     from crossllm.evaluation.retention import _unsplit_with_ids
 
     monkeypatch.setattr(greedy, "TRIM_AT", 2)
-    m = CrossModel.from_pretrained(str(tiny_dir(family)), cmt={"null_baseline": True}).eval()
-    g = torch.Generator().manual_seed(5)
-    with torch.no_grad():
-        m.cmt.residual.weight.copy_(torch.randn(m.cmt.residual.weight.shape, generator=g) * 0.5)
+    m, g = translate_case(family, tiny_dir, seed=5)[:2]
     prompts = [SYSTEM + t for t in TAILS]
     tb = m.tokenize(prompts, left_pad=True)
     eos = _stopping_token(m, tb, 10)
