@@ -1,11 +1,14 @@
 """The frozen lower stack's states of token sequences an evaluation has met, kept for reuse.
 
-Below the split nothing trains and nothing is injected, and attention is causal, so a token's
-states there depend on that token and the ones before it only: not on the action, the batch, or
-what comes after. An evaluation runs the same sequences through that stack more than once.
-Translate's drafted check runs each prompt followed by its draft, and the trajectory pass then
-runs the prompt again; execute's prompts come back in its sensitivity pass. A sequence's states
-also serve every sequence it starts with, which the producer names (``put(..., prefixes=)``).
+Below the split nothing trains and nothing is injected, so a sequence's states there depend on
+its tokens only: not on the action or the batch. In a decoder-only stack (causal attention) a
+token's states depend on the tokens up to it only.
+
+An evaluation runs the same sequences through that stack more than once. Translate's drafted
+check runs each prompt followed by its draft, and the trajectory pass then runs the prompt again;
+execute's prompts come back in its sensitivity pass. In a decoder-only stack a sequence's states
+also serve every sequence it starts with, which the producer names (``put(..., prefixes=)``); an
+encoder's attention sees the whole sequence, so there only the sequence itself is looked up.
 
 Reused states are those of another pass, whose batch had another shape; they agree with a fresh
 computation to float rounding (tests/test_lower_memo.py), not bit for bit.

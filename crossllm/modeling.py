@@ -154,7 +154,7 @@ class CrossModel(nn.Module):
         each distinct row once: evaluation batches repeat prompts (describe's is the same for
         every sample). Inside :meth:`lower_states_reused`, a row met before is not run again;
         ``prefixes``: per row, the length of its leading part that a later pass asks for on
-        its own (a prompt that runs here with its draft). Zeros at padding."""
+        its own (a prompt that runs here with its draft; causal stacks only). Zeros at padding."""
         width = input_ids.shape[1]
         lengths = attention_mask.long().sum(1).tolist()
         keys = [tuple(row[width - n:] if left_pad else row[:n]) for row, n in zip(input_ids.tolist(), lengths)]
