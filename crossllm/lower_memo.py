@@ -33,7 +33,9 @@ class LowerMemo:
         self.max_bytes = max_bytes
         self._states: dict[tuple[int, ...], Tensor] = {}
         self._owner: dict[tuple[int, ...], tuple[int, ...]] = {}  # key -> the key whose tensor it views
-        self._used: OrderedDict[tuple[int, ...], int] = OrderedDict()  # owner -> bytes, least recent first
+        # owner -> its own key and its views' keys, the least recently used owner first
+        self._keys: OrderedDict[tuple[int, ...], list[tuple[int, ...]]] = OrderedDict()
+        self._bytes = 0
         self.hits = self.misses = 0
 
     def __len__(self) -> int:
@@ -46,7 +48,7 @@ class LowerMemo:
             self.misses += 1
             return None
         self.hits += 1
-        self._used.move_to_end(self._owner[key])
+        self._keys.move_to_end(self._owner[key])
         return states
 
     def put(self, tokens: Sequence[int], states: Tensor, prefixes: Iterable[int] = ()) -> None:
@@ -57,18 +59,22 @@ class LowerMemo:
             raise ValueError(f"{states.shape[0]} states for {len(key)} tokens")
         states = states.detach()
         self._drop(key)
-        self._states[key], self._owner[key] = states, key
-        self._used[key] = states.numel() * states.element_size()
+        if key in self._owner:  # a view of another tensor until now
+            self._keys[self._owner[key]].remove(key)
+        self._states[key], self._owner[key], self._keys[key] = states, key, [key]
+        self._bytes += states.numel() * states.element_size()
         for k in prefixes:
             if 0 < k < len(key) and key[:k] not in self._states:
                 self._states[key[:k]], self._owner[key[:k]] = states[:k], key
-        while len(self._used) > 1 and sum(self._used.values()) > self.max_bytes:
-            self._drop(next(iter(self._used)))
+                self._keys[key].append(key[:k])
+        while len(self._keys) > 1 and self._bytes > self.max_bytes:
+            self._drop(next(iter(self._keys)))
 
     def _drop(self, owner: tuple[int, ...]) -> None:
         """Forget ``owner``'s tensor and every key that views it."""
-        if owner not in self._used:
+        keys = self._keys.pop(owner, None)
+        if keys is None:
             return
-        for key in [k for k, o in self._owner.items() if o == owner]:
+        self._bytes -= self._states[owner].numel() * self._states[owner].element_size()
+        for key in keys:
             del self._states[key], self._owner[key]
-        del self._used[owner]

@@ -286,20 +286,20 @@ class DecoderOnlyAdapter(SplitAdapter):
                  on_rows: Callable[[Tensor, Tensor], None] | None = None, slots: int | None = None,
                  on_finish: Callable[[int], None] | None = None,
                  drafts: Sequence[Sequence[int]] | None = None, logits_at: LogitsAt | None = None,
-                 record: SplitStates | None = None, **gen_kwargs) -> Tensor:
+                 split_states: SplitStates | None = None, **gen_kwargs) -> Tensor:
         """New ids only (the prompt is cut off). Plain greedy decoding drops each row from the
         batch once it has ended, or with ``slots`` hands its slot to the next prompt, and
         checks ``drafts`` (guessed new ids per row) before decoding (``greedy.py``; ``on_rows``
         is told which rows are in each pass, ``logits_at`` computes a check's pass); beams,
         sampling and logits processors are HF's ``generate``, on the whole batch (``slots``,
-        ``drafts`` and ``record`` unused: see ``refills``). ``record`` keeps each row's states
-        at the split as the loop runs (``split_states.py``)."""
+        ``drafts`` and ``split_states`` unused: see ``refills``). ``split_states`` keeps each
+        row's states at the split as the loop runs (``split_states.py``)."""
         if self.refills(gen_kwargs):
-            with self.inject(record.see) if record is not None else nullcontext():
+            with self.inject(split_states.see) if split_states is not None else nullcontext():
                 return greedy_generate(self.llm, input_ids, attention_mask, self.positions(attention_mask),
                                        gen_kwargs["max_new_tokens"], gen_kwargs["pad_token_id"],
                                        eos_ids(self.llm, gen_kwargs), on_rows, slots, on_finish, drafts, logits_at,
-                                       record)
+                                       split_states)
         out = hf_generate(self.llm, offset=input_ids.shape[1], input_ids=input_ids, attention_mask=attention_mask,
                           **gen_kwargs)
         if on_finish is not None:

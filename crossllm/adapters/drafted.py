@@ -113,7 +113,7 @@ def verify_drafts(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, pos
             guess = guesses[r]
             argmax = flat[off:off + size]  # argmax[t]: the token after the guess's first t
             k = 0
-            while k < len(argmax) and k < len(guess) and argmax[k] == guess[k]:
+            while k < len(guess) and argmax[k] == guess[k]:  # an ending guess: argmax has len(guess)
                 k += 1
             confirmed[r] = clip(guess[:k] + argmax[k:k + 1], budgets[r], eos)  # all of an ending guess: itself
     return confirmed

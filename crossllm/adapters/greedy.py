@@ -186,7 +186,7 @@ def greedy_generate(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, p
                     on_rows: Callable[[Tensor, Tensor], None] | None = None, slots: int | None = None,
                     on_finish: Callable[[int], None] | None = None,
                     drafts: Sequence[Sequence[int]] | None = None, logits_at: LogitsAt | None = None,
-                    record: SplitStates | None = None) -> Tensor:
+                    split_states: SplitStates | None = None) -> Tensor:
     """(B, ≤ max_new_tokens) new ids, left-padded prompts in, padding after each row's EOS.
     ``max_new_tokens``: one budget for every row, or one per row (``budgets.py``): a row stops
     at its own, as if it were decoded alone.
@@ -208,7 +208,7 @@ def greedy_generate(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, p
     computed, default ``llm``'s forward) and decoding goes on where one fails; the output is
     the same whatever they are, only the work differs.
 
-    ``record``: told which rows and columns each pass runs, so that a hook at the split block
+    ``split_states``: told which rows and columns each pass runs, so that a hook at the split block
     can keep each row's states there (``split_states.py``; with slots, where every layer can
     take a new row, and no drafts: elsewhere it is told nothing)."""
     batch = input_ids.shape[0]
@@ -229,7 +229,7 @@ def greedy_generate(llm: nn.Module, input_ids: Tensor, attention_mask: Tensor, p
         width = max(o.shape[1] for o in outs)
         return torch.cat([torch.nn.functional.pad(o, (0, width - o.shape[1]), value=pad_token_id) for o in outs])
     out = _SlotDecoder(llm, input_ids, attention_mask, positions, budgets, pad_token_id, eos_token_ids,
-                       on_rows, on_finish, record).run(slots)
+                       on_rows, on_finish, split_states).run(slots)
     return cut_to_budgets(out, budgets, pad_token_id)  # a row with budget 0 still got its first token
 
 
@@ -265,9 +265,9 @@ class _SlotDecoder:
     tokens written so far, and the prompts still waiting for a slot."""
 
     def __init__(self, llm, input_ids, attention_mask, positions, budgets: list[int], pad_token_id, eos_token_ids,
-                 on_rows, on_finish, record: SplitStates | None = None):
+                 on_rows, on_finish, split_states: SplitStates | None = None):
         self.llm, self.ids, self.mask, self.pos = llm, input_ids, attention_mask, positions
-        self.split_states = record
+        self.split_states = split_states
         self.max_new, self.pad, self.on_rows, self.on_finish = max(budgets), pad_token_id, on_rows, on_finish
         device = input_ids.device
         self.budget = torch.tensor(budgets, dtype=torch.long, device=device)

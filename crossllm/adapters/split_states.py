@@ -4,7 +4,7 @@ The frozen reference of evaluation decodes each translate prompt with the plain 
 model then checks that output as its draft, a pass over the same tokens whose lower stack
 (blocks below the split: no CMT there) is what the decoding already computed. The greedy loop
 (``greedy._SlotDecoder``) tells this recorder which rows and columns each of its passes ran,
-and a hook at the split block (``DecoderOnlyAdapter.generate(record=...)``) hands it each
+and a hook at the split block (``DecoderOnlyAdapter.generate(split_states=...)``) hands it each
 pass's states. A row's states then cover its prompt and every new token but the last one
 (which no pass ran: decoding stopped there).
 """

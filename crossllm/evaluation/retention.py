@@ -60,7 +60,7 @@ def _unsplit_with_ids(model, prompts: list[str], max_new_tokens: int | Sequence[
             memo = getattr(model, "_lower_memo", None)  # CrossModel.lower_states_reused
             record = None if memo is None else SplitStates(len(prompts))
             ids = model.adapter.generate(text.input_ids, text.attention_mask, slots=batch_size,
-                                         on_finish=on_finish, record=record, **kw)
+                                         on_finish=on_finish, split_states=record, **kw)
     texts = [s.strip() for s in model.tokenizer.batch_decode(ids, skip_special_tokens=True)]
     if model.is_encoder_decoder:
         return texts, none
