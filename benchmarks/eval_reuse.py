@@ -9,6 +9,11 @@ from the disk cache), with the reuse on and off, alternating in one process so t
 machine slows both alike, and compares texts and scores:
 
     python benchmarks/eval_reuse.py runs/s0/final --repeats 2 --json out.json
+
+With ``--cached DIR`` the frozen LLM's translations are read from the disk cache in ``DIR`` (a
+``CROSSLLM_CACHE``; decoded there first if absent), as every evaluation after the first on a
+machine reads them. Both setups then reuse states within the evaluation; they differ in the
+states of the cached decoding, put back from disk or not (``retention._restore_lower_states``).
 """
 from __future__ import annotations
 
@@ -30,7 +35,11 @@ def main() -> None:
     ap.add_argument("--limit", type=int, default=None, help="at most this many samples (default: the whole split)")
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--json", help="also write the result here")
+    ap.add_argument("--cached", metavar="DIR", help="read the frozen LLM's outputs from this cache directory")
     args = ap.parse_args()
+    if args.cached:
+        import os
+        os.environ["CROSSLLM_CACHE"] = args.cached
 
     import torch
 
@@ -41,16 +50,23 @@ def main() -> None:
     from crossllm.factory import load_checkpoint
 
     torch.set_grad_enabled(False)
-    retention._cache_file = lambda *a, **k: None  # decode the frozen LLM's outputs every time
+    restore = retention._restore_lower_states
+    if not args.cached:
+        retention._cache_file = lambda *a, **k: None  # decode the frozen LLM's outputs every time
     cfg = run_config_of(read_meta(args.checkpoint))
     dataset = load_eval_dataset(cfg, None)
     model = load_checkpoint(args.checkpoint).eval()
     reuse = model.lower_states_reused
+    if args.cached:  # fill the cache (a no-op where it holds these outputs and their states)
+        Evaluator(model, dataset, cfg, [args.split], ["translate"], limit=args.limit, progress=False).evaluate(model)
     seconds: dict[str, list[float]] = {}
     results: dict[str, tuple] = {}
     for _ in range(args.repeats):
         for name, ctx in (("reused", reuse), ("not_reused", contextlib.nullcontext)):
-            model.lower_states_reused = ctx
+            if args.cached:  # the memo in both; the cached decoding's states restored or not
+                retention._restore_lower_states = restore if name == "reused" else (lambda *a, **k: None)
+            else:
+                model.lower_states_reused = ctx
             ev = Evaluator(model, dataset, cfg, [args.split], ["translate"], limit=args.limit, progress=False)
             t0 = time.perf_counter()
             out = ev.evaluate(model)
@@ -58,10 +74,11 @@ def main() -> None:
             run = out.runs[("translate", args.split)]
             results[name] = (run.outputs, [p.tolist() for p in run.predicted], out.scores)
             print(name, seconds[name][-1], flush=True)
-    model.lower_states_reused = reuse
+    model.lower_states_reused, retention._restore_lower_states = reuse, restore
     (texts_a, traj_a, scores_a), (texts_b, traj_b, scores_b) = results["reused"], results["not_reused"]
     worst = max(abs(x - y) for a, b in zip(traj_a, traj_b) for ra, rb in zip(a, b) for x, y in zip(ra, rb))
-    result = {"checkpoint": args.checkpoint, "split": args.split, "samples": len(texts_a), "seconds": seconds,
+    result = {"checkpoint": args.checkpoint, "split": args.split, "samples": len(texts_a),
+              "reference": "cached" if args.cached else "decoded", "seconds": seconds,
               "ratio_reused_over_not": [round(a / b, 3) for a, b in zip(seconds["reused"], seconds["not_reused"])],
               "texts_equal": texts_a == texts_b, "trajectories_max_abs_diff_deg": worst,
               "scores": {"reused": scores_a, "not_reused": scores_b}, "machine": machine()}

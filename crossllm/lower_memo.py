@@ -12,12 +12,21 @@ encoder's attention sees the whole sequence, so there only the sequence itself i
 
 Reused states are those of another pass, whose batch had another shape; they agree with a fresh
 computation to float rounding (tests/test_lower_memo.py), not bit for bit.
+
+``write_states`` / ``read_states`` keep such states on disk (safetensors), beside the frozen LLM's
+cached translations (``evaluation/retention.py``): an evaluation that reads those translations from
+the cache then also finds the states their decoding computed.
 """
 from __future__ import annotations
 
+import os
 from collections import OrderedDict
 from collections.abc import Iterable, Sequence
+from pathlib import Path
 
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
 from torch import Tensor
 
 # At most this many bytes of states are kept (SmolLM2: the 360 test translations' prompts and
@@ -51,6 +60,10 @@ class LowerMemo:
         self._keys.move_to_end(self._owner[key])
         return states
 
+    def peek(self, tokens: Sequence[int]) -> Tensor | None:
+        """``get`` without counting a hit or a miss and without touching the order of use."""
+        return self._states.get(tuple(tokens))
+
     def put(self, tokens: Sequence[int], states: Tensor, prefixes: Iterable[int] = ()) -> None:
         """Keep ``states`` (len(tokens), H) for ``tokens``, and its first k rows for each k of
         ``prefixes`` (views: no more memory)."""
@@ -78,3 +91,29 @@ class LowerMemo:
         self._bytes -= self._states[owner].numel() * self._states[owner].element_size()
         for key in keys:
             del self._states[key], self._owner[key]
+
+
+def write_states(path: Path, rows: Sequence[tuple[Sequence[int], int, Tensor]]) -> None:
+    """Rows of (tokens, the length of the prefix a later pass asks for, their (n, H) states) in one
+    safetensors file, written whole or not at all."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    save_file({"tokens": torch.tensor([t for tokens, _, _ in rows for t in tokens], dtype=torch.long),
+               "lengths": torch.tensor([len(tokens) for tokens, _, _ in rows], dtype=torch.long),
+               "prefixes": torch.tensor([k for _, k, _ in rows], dtype=torch.long),
+               "states": torch.cat([s.detach().cpu() for _, _, s in rows]).contiguous()}, str(tmp))
+    tmp.replace(path)
+
+
+def read_states(path: Path) -> list[tuple[tuple[int, ...], int, Tensor]]:
+    """``write_states``'s rows; none if the file is missing or not such a file."""
+    try:
+        saved = load_file(str(path))
+        tokens, lengths, prefixes, states = (saved[k] for k in ("tokens", "lengths", "prefixes", "states"))
+    except (OSError, SafetensorError, KeyError):
+        return []
+    n = lengths.tolist()
+    if (states.dim() != 2 or tokens.dim() != 1 or len(prefixes) != len(n) or min(n, default=1) < 1
+            or sum(n) != len(tokens) or len(tokens) != states.shape[0]):
+        return []
+    return [(tuple(t.tolist()), k, s) for t, k, s in zip(tokens.split(n), prefixes.tolist(), states.split(n))]

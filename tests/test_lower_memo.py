@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from crossllm import CrossModel
-from crossllm.lower_memo import LowerMemo
+from crossllm.evaluation.retention import _cache_file as REAL_CACHE_FILE  # before conftest's fixture replaces it
+from crossllm.lower_memo import LowerMemo, read_states, write_states
 
 from test_drafted import _rows, translate_case
 from test_greedy import PROMPTS, _stopping_token
@@ -145,3 +146,78 @@ def test_the_frozen_references_decoding_hands_its_lower_states_to_the_drafted_ch
     assert got_text == want_text
     for got, want in zip(got_traj, want_traj):
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
+
+
+def test_states_written_to_disk_come_back_and_damaged_files_give_none(tmp_path):
+    rows = [([5, 6, 7], 2, torch.randn(3, 4)), ([9], 1, torch.randn(1, 4))]
+    path = tmp_path / "s.safetensors"
+    write_states(path, rows)
+    back = read_states(path)
+    assert [(t, k) for t, k, _ in back] == [((5, 6, 7), 2), ((9,), 1)]
+    assert all(torch.equal(s, want) for (_, _, s), (_, _, want) in zip(back, rows))
+    assert read_states(tmp_path / "missing.safetensors") == []
+    path.write_bytes(b"not safetensors")
+    assert read_states(path) == []
+    from safetensors.torch import save_file
+    save_file({"tokens": torch.tensor([1, 2]), "lengths": torch.tensor([3]), "prefixes": torch.tensor([1]),
+               "states": torch.zeros(2, 4)}, str(path))  # lengths that do not add up to the tokens
+    assert read_states(path) == []
+
+
+def test_a_cached_reference_brings_back_the_lower_states_of_its_decoding(tiny_dir, tmp_path, monkeypatch):
+    """Evaluation's frozen translations read from the disk cache come with the states at the
+    split that their decoding computed: the check and the trajectories then run no lower stack,
+    and give what they gave after the decoding itself, bit for bit. A states file that is damaged,
+    or of other sequences, is not used, and the results stay the same."""
+    import crossllm.evaluation.retention as retention
+
+    monkeypatch.setattr(retention, "_cache_file", REAL_CACHE_FILE)
+    monkeypatch.setenv("CROSSLLM_CACHE", str(tmp_path))
+    m, g = translate_case("llama", tiny_dir, seed=7)[:2]
+    prompts = [SYSTEM + t for t in TAILS]
+    eos = _stopping_token(m, m.tokenize(prompts, left_pad=True), 10)
+    monkeypatch.setattr(retention, "stop_kwargs", lambda model: {"eos_token_id": eos})
+    budgets = [10, 4, 10, 7, 10, 10, 2, 10]
+    action = m.rest_action(len(prompts))
+    action.features.add_(torch.randn(action.features.shape, generator=g))
+
+    def translate():
+        texts, drafts = retention.unsplit_reference(m, prompts, budgets, 3, progress=False)
+        restored = len(m._lower_memo)
+        out = m.generate_text(prompts, action, max_new_tokens=budgets, eos_token_id=eos, drafts=drafts, batch_size=3)
+        return texts, out, m.act(prompts, action), dict(m._lower_memo._states), restored
+
+    with m.lower_states_reused():
+        first = translate()
+    [states_file] = (tmp_path / "unsplit").glob("*.safetensors")
+    calls: list[int] = []
+    lower = m.lower
+    m.lower = lambda ids, mask: (calls.append(ids.shape[0]), lower(ids, mask))[1]
+    monkeypatch.setattr(retention, "_generate_unsplit_batched", lambda *a, **k: pytest.fail("decoded again"))
+
+    def same_results(got):
+        assert got[:2] == first[:2]
+        assert all(np.array_equal(a, b) for a, b in zip(got[2], first[2]))
+
+    with m.lower_states_reused():
+        cached = translate()
+    assert calls == []  # neither the check nor the trajectories ran the lower stack
+    saved = read_states(states_file)
+    assert len(saved) == len(prompts) and all(torch.equal(cached[3][t], s) for t, _, s in saved)
+    same_results(cached)
+
+    assert cached[4] == sum(1 + (len(t) > k) for t, k, _ in saved)  # each sequence and its prompt
+    for damaged in ("other sequences", "other dtype", "not safetensors"):
+        if damaged == "other sequences":  # the outputs' sequences with a token more
+            write_states(states_file, [(t + (t[-1],), k, torch.cat([s, s[-1:]])) for t, k, s in saved])
+        elif damaged == "other dtype":
+            write_states(states_file, [(t, k, s.double()) for t, k, s in saved])
+        else:
+            states_file.write_bytes(b"damaged")
+        calls.clear()
+        with m.lower_states_reused():
+            again = translate()
+        assert again[4] == 0 and calls, damaged  # nothing restored: the check ran the lower stack itself
+        assert again[:2] == first[:2]
+        for a, b in zip(again[2], first[2]):
+            np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)

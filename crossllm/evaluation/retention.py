@@ -26,6 +26,7 @@ from crossllm.data.fetch import default_cache_dir
 from crossllm.evaluation.common import write_json
 from crossllm.evaluation.metrics import bleu2, exact_match
 from crossllm.evaluation.signals_eval import length_order, stop_kwargs
+from crossllm.lower_memo import read_states, write_states
 from crossllm.modeling import generate_in_chunks
 
 
@@ -76,12 +77,43 @@ def _keep_lower_states(memo, record: SplitStates, text, new: list[list[int]]) ->
     new tokens but the last, the sequence its drafted check runs (``drafted.verify_drafts``),
     and the prompt alone, which its trajectory pass runs. Nothing there differs between the
     frozen LLM and the split model (no CMT below the split, a LoRA method's adapter above it)."""
-    width = text.input_ids.shape[1]
-    for r, (row, n, tokens) in enumerate(zip(text.input_ids.tolist(), text.attention_mask.sum(1).tolist(), new)):
-        seq = row[width - n:] + tokens[:-1]
+    for r, (seq, n) in enumerate(_checked_sequences(text, new)):
         states = record.states(r)
-        if tokens and states.shape[0] == len(seq):  # none where the loop did not record (no slots)
+        if new[r] and states.shape[0] == len(seq):  # none where the loop did not record (no slots)
             memo.put(seq, states, prefixes=[n])
+
+
+def _checked_sequences(text, new: list[list[int]]) -> list[tuple[list[int], int]]:
+    """Per row of a left-padded batch: its prompt followed by its new tokens but the last, and
+    the prompt's length."""
+    width = text.input_ids.shape[1]
+    return [(row[width - n:] + tokens[:-1], n)
+            for row, n, tokens in zip(text.input_ids.tolist(), text.attention_mask.sum(1).tolist(), new)]
+
+
+def _states_file(cache: Path, model) -> Path:
+    """Where the lower-stack states of a cached reference's decoding are kept: beside its
+    outputs, named by the split too (they are the states at the split)."""
+    return cache.with_name(f"{cache.stem}.lower-{model.adapter.split}.safetensors")
+
+
+def _save_lower_states(model, memo, prompts: list[str], ids: list[list[int]], path: Path) -> None:
+    """Write what decoding handed the memo (``_keep_lower_states``), so that an evaluation
+    reading these outputs from the cache needs no lower stack for their check either."""
+    sequences = _checked_sequences(model.tokenize(prompts, left_pad=True), ids)
+    rows = [(seq, n, states) for (seq, n), new in zip(sequences, ids) if new and (states := memo.peek(seq)) is not None]
+    if rows:
+        write_states(path, rows)
+
+
+def _restore_lower_states(model, memo, prompts: list[str], ids: list[list[int]], path: Path) -> None:
+    """Put the saved states of these outputs' sequences into the memo: only rows whose tokens and
+    prefix are the ones these prompts and outputs give, in the width and dtype of this model."""
+    sequences = _checked_sequences(model.tokenize(prompts, left_pad=True), ids)
+    wanted = {tuple(seq): n for (seq, n), new in zip(sequences, ids) if new}
+    for tokens, n, states in read_states(path):
+        if wanted.get(tokens) == n and states.shape[1] == model.adapter.hidden_size and states.dtype == model.llm.dtype:
+            memo.put(tokens, states.to(model.device), prefixes=[n])
 
 
 def _cache_file(model, prompts: list[str], max_new_tokens: int | Sequence[int]) -> Path | None:
@@ -110,21 +142,30 @@ def generate_unsplit_batched(model, prompts: Sequence[str], max_new_tokens: int 
 
 def unsplit_reference(model, prompts: Sequence[str], max_new_tokens: int | Sequence[int], batch_size: int,
                       progress: bool = True, desc: str = "unsplit LLM") -> tuple[list[str], list[list[int]]]:
-    """``generate_unsplit_batched``'s texts and their token ids (``_unsplit_with_ids``)."""
+    """``generate_unsplit_batched``'s texts and their token ids (``_unsplit_with_ids``). Inside
+    ``CrossModel.lower_states_reused``, the states at the split that decoding computed are kept on
+    disk beside them (safetensors; SmolLM2's 360 test translations: about 80 MB per split) and
+    come back into the memo when the outputs are read from the cache."""
     prompts = list(prompts)
     cache = _cache_file(model, prompts, max_new_tokens)
+    # inside CrossModel.lower_states_reused, decoder-only: the states at the split go with the outputs
+    memo = None if model.is_encoder_decoder else getattr(model, "_lower_memo", None)
     if cache is not None and cache.is_file():
         try:
             saved = json.loads(cache.read_text(encoding="utf-8"))
             texts, ids = saved["texts"], saved["ids"]
             if (len(texts) == len(ids) == len(prompts) and all(isinstance(x, str) for x in texts)
                     and all(isinstance(row, list) and all(isinstance(t, int) for t in row) for row in ids)):
+                if memo is not None:
+                    _restore_lower_states(model, memo, prompts, ids, _states_file(cache, model))
                 return texts, ids
         except (OSError, ValueError, KeyError, TypeError):
             pass  # unreadable: generate again and rewrite it
     out = _generate_unsplit_batched(model, prompts, max_new_tokens, batch_size, progress, desc)
     if cache is not None:
         try:
+            if memo is not None:
+                _save_lower_states(model, memo, prompts, out[1], _states_file(cache, model))
             write_json(cache, {"texts": out[0], "ids": out[1]}, indent=None)
         except OSError:
             pass  # a read-only cache only costs time
