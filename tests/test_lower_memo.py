@@ -168,7 +168,8 @@ def test_a_cached_reference_brings_back_the_lower_states_of_its_decoding(tiny_di
     """Evaluation's frozen translations read from the disk cache come with the states at the
     split that their decoding computed: the check and the trajectories then run no lower stack,
     and give what they gave after the decoding itself, bit for bit. A states file that is damaged,
-    or of other sequences, is not used, and the results stay the same."""
+    or of other sequences or another dtype, is not used: the states are computed afresh before
+    the check and written over it, and the results stay the same."""
     import crossllm.evaluation.retention as retention
 
     monkeypatch.setattr(retention, "_cache_file", REAL_CACHE_FILE)
@@ -180,33 +181,32 @@ def test_a_cached_reference_brings_back_the_lower_states_of_its_decoding(tiny_di
     budgets = [10, 4, 10, 7, 10, 10, 2, 10]
     action = m.rest_action(len(prompts))
     action.features.add_(torch.randn(action.features.shape, generator=g))
-
-    def translate():
-        texts, drafts = retention.unsplit_reference(m, prompts, budgets, 3, progress=False)
-        restored = len(m._lower_memo)
-        out = m.generate_text(prompts, action, max_new_tokens=budgets, eos_token_id=eos, drafts=drafts, batch_size=3)
-        return texts, out, m.act(prompts, action), dict(m._lower_memo._states), restored
-
-    with m.lower_states_reused():
-        first = translate()
-    [states_file] = (tmp_path / "unsplit").glob("*.safetensors")
     calls: list[int] = []
     lower = m.lower
     m.lower = lambda ids, mask: (calls.append(ids.shape[0]), lower(ids, mask))[1]
-    monkeypatch.setattr(retention, "_generate_unsplit_batched", lambda *a, **k: pytest.fail("decoded again"))
 
-    def same_results(got):
-        assert got[:2] == first[:2]
-        assert all(np.array_equal(a, b) for a, b in zip(got[2], first[2]))
+    def translate():
+        """Texts, the split model's texts, trajectories, the memo, and the lower-stack rows run
+        by the reference and by the check + trajectories."""
+        calls.clear()
+        with m.lower_states_reused():
+            texts, drafts = retention.unsplit_reference(m, prompts, budgets, 3, progress=False)
+            reference = sum(calls)
+            out = m.generate_text(prompts, action, max_new_tokens=budgets, eos_token_id=eos, drafts=drafts,
+                                  batch_size=3)
+            return texts, out, m.act(prompts, action), dict(m._lower_memo._states), reference, sum(calls) - reference
 
-    with m.lower_states_reused():
-        cached = translate()
-    assert calls == []  # neither the check nor the trajectories ran the lower stack
+    first = translate()
+    [states_file] = (tmp_path / "unsplit").glob("*.safetensors")
     saved = read_states(states_file)
-    assert len(saved) == len(prompts) and all(torch.equal(cached[3][t], s) for t, _, s in saved)
-    same_results(cached)
+    assert len(saved) == len(prompts) and all(torch.equal(first[3][t], s) for t, _, s in saved)
+    monkeypatch.setattr(retention, "_generate_unsplit_batched", lambda *a, **k: pytest.fail("decoded again"))
+    cached = translate()
+    assert cached[4:] == (0, 0)  # neither the reference, nor the check, nor the trajectories ran the lower stack
+    assert cached[:2] == first[:2]
+    assert all(np.array_equal(a, b) for a, b in zip(cached[2], first[2]))
+    assert cached[3].keys() == first[3].keys() and all(torch.equal(cached[3][k], v) for k, v in first[3].items())
 
-    assert cached[4] == sum(1 + (len(t) > k) for t, k, _ in saved)  # each sequence and its prompt
     for damaged in ("other sequences", "other dtype", "not safetensors"):
         if damaged == "other sequences":  # the outputs' sequences with a token more
             write_states(states_file, [(t + (t[-1],), k, torch.cat([s, s[-1:]])) for t, k, s in saved])
@@ -214,10 +214,13 @@ def test_a_cached_reference_brings_back_the_lower_states_of_its_decoding(tiny_di
             write_states(states_file, [(t, k, s.double()) for t, k, s in saved])
         else:
             states_file.write_bytes(b"damaged")
-        calls.clear()
-        with m.lower_states_reused():
-            again = translate()
-        assert again[4] == 0 and calls, damaged  # nothing restored: the check ran the lower stack itself
+        again = translate()
+        assert again[4] > 0 and again[5] == 0, damaged  # computed before the check, which then found them
         assert again[:2] == first[:2]
         for a, b in zip(again[2], first[2]):
             np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+        rewritten = read_states(states_file)
+        assert [(t, k) for t, k, _ in rewritten] == [(t, k) for t, k, _ in saved]
+        for (_, _, a), (_, _, b) in zip(rewritten, saved):
+            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
+        assert translate()[4:] == (0, 0)  # the next evaluation finds them

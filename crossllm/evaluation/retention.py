@@ -106,14 +106,37 @@ def _save_lower_states(model, memo, prompts: list[str], ids: list[list[int]], pa
         write_states(path, rows)
 
 
-def _restore_lower_states(model, memo, prompts: list[str], ids: list[list[int]], path: Path) -> None:
+def _restore_lower_states(model, memo, prompts: list[str], ids: list[list[int]], path: Path) -> int:
     """Put the saved states of these outputs' sequences into the memo: only rows whose tokens and
-    prefix are the ones these prompts and outputs give, in the width and dtype of this model."""
+    prefix are the ones these prompts and outputs give, in the width and dtype of this model.
+    Returns how many rows it put."""
     sequences = _checked_sequences(model.tokenize(prompts, left_pad=True), ids)
     wanted = {tuple(seq): n for (seq, n), new in zip(sequences, ids) if new}
+    put = 0
     for tokens, n, states in read_states(path):
         if wanted.get(tokens) == n and states.shape[1] == model.adapter.hidden_size and states.dtype == model.llm.dtype:
             memo.put(tokens, states.to(model.device), prefixes=[n])
+            put += 1
+    return put
+
+
+def _compute_lower_states(model, memo, prompts: list[str], ids: list[list[int]], path: Path,
+                          rows_per_call: int = 48) -> None:
+    """Where no saved states serve (a cache written before they were kept, a damaged file): run
+    the sequences below the split now, into the memo, and write them for the next evaluation.
+    The drafted check would run them anyway, and then finds them in the memo."""
+    sequences = [(seq, n) for (seq, n), new in zip(_checked_sequences(model.tokenize(prompts, left_pad=True), ids), ids)
+                 if new]
+    for start in range(0, len(sequences), rows_per_call):
+        part = sequences[start:start + rows_per_call]
+        width = max(len(seq) for seq, _ in part)
+        tokens = torch.tensor([seq + [0] * (width - len(seq)) for seq, _ in part], device=model.device)
+        mask = torch.tensor([[1] * len(seq) + [0] * (width - len(seq)) for seq, _ in part], device=model.device)
+        model.lower_of_distinct(tokens, mask, prefixes=[n for _, n in part])
+    try:
+        _save_lower_states(model, memo, prompts, ids, path)
+    except OSError:
+        pass  # a read-only cache only costs time
 
 
 def _cache_file(model, prompts: list[str], max_new_tokens: int | Sequence[int]) -> Path | None:
@@ -145,22 +168,17 @@ def unsplit_reference(model, prompts: Sequence[str], max_new_tokens: int | Seque
     """``generate_unsplit_batched``'s texts and their token ids (``_unsplit_with_ids``). Inside
     ``CrossModel.lower_states_reused``, the states at the split that decoding computed are kept on
     disk beside them (safetensors; SmolLM2's 360 test translations: about 80 MB per split) and
-    come back into the memo when the outputs are read from the cache."""
+    come back into the memo when the outputs are read from the cache. Where no saved states
+    serve, they are computed then and written (``_compute_lower_states``)."""
     prompts = list(prompts)
     cache = _cache_file(model, prompts, max_new_tokens)
     # inside CrossModel.lower_states_reused, decoder-only: the states at the split go with the outputs
     memo = None if model.is_encoder_decoder else getattr(model, "_lower_memo", None)
-    if cache is not None and cache.is_file():
-        try:
-            saved = json.loads(cache.read_text(encoding="utf-8"))
-            texts, ids = saved["texts"], saved["ids"]
-            if (len(texts) == len(ids) == len(prompts) and all(isinstance(x, str) for x in texts)
-                    and all(isinstance(row, list) and all(isinstance(t, int) for t in row) for row in ids)):
-                if memo is not None:
-                    _restore_lower_states(model, memo, prompts, ids, _states_file(cache, model))
-                return texts, ids
-        except (OSError, ValueError, KeyError, TypeError):
-            pass  # unreadable: generate again and rewrite it
+    saved = _read_cached(cache, len(prompts)) if cache is not None else None
+    if saved is not None:
+        if memo is not None and not _restore_lower_states(model, memo, prompts, saved[1], _states_file(cache, model)):
+            _compute_lower_states(model, memo, prompts, saved[1], _states_file(cache, model))
+        return saved
     out = _generate_unsplit_batched(model, prompts, max_new_tokens, batch_size, progress, desc)
     if cache is not None:
         try:
@@ -170,6 +188,20 @@ def unsplit_reference(model, prompts: Sequence[str], max_new_tokens: int | Seque
         except OSError:
             pass  # a read-only cache only costs time
     return out
+
+
+def _read_cached(cache: Path, n: int) -> tuple[list[str], list[list[int]]] | None:
+    """The cached texts and token ids of ``n`` prompts; None if absent or not such a file."""
+    try:
+        saved = json.loads(cache.read_text(encoding="utf-8"))
+        texts, ids = saved["texts"], saved["ids"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None  # unreadable: generate again and rewrite it
+    if (isinstance(texts, list) and isinstance(ids, list) and len(texts) == len(ids) == n
+            and all(isinstance(x, str) for x in texts)
+            and all(isinstance(row, list) and all(isinstance(t, int) for t in row) for row in ids)):
+        return texts, ids
+    return None
 
 
 def _generate_unsplit_batched(model, prompts: list[str], max_new_tokens: int | Sequence[int], batch_size: int,
