@@ -13,7 +13,8 @@ machine slows both alike, and compares texts and scores:
 With ``--cached DIR`` the frozen LLM's translations are read from the disk cache in ``DIR`` (a
 ``CROSSLLM_CACHE``; decoded there first if absent), as every evaluation after the first on a
 machine reads them. Both setups then reuse states within the evaluation; they differ in the
-states of the cached decoding, put back from disk or not (``retention._restore_lower_states``).
+states of the cached decoding, put back from disk (``retention._restore_lower_states``) or not
+(nor computed ahead, ``_compute_lower_states``: the check runs the lower stack itself).
 """
 from __future__ import annotations
 
@@ -50,7 +51,7 @@ def main() -> None:
     from crossllm.factory import load_checkpoint
 
     torch.set_grad_enabled(False)
-    restore = retention._restore_lower_states
+    restore, compute = retention._restore_lower_states, retention._compute_lower_states
     if not args.cached:
         retention._cache_file = lambda *a, **k: None  # decode the frozen LLM's outputs every time
     cfg = run_config_of(read_meta(args.checkpoint))
@@ -64,7 +65,9 @@ def main() -> None:
     for _ in range(args.repeats):
         for name, ctx in (("reused", reuse), ("not_reused", contextlib.nullcontext)):
             if args.cached:  # the memo in both; the cached decoding's states restored or not
-                retention._restore_lower_states = restore if name == "reused" else (lambda *a, **k: None)
+                on = name == "reused"
+                retention._restore_lower_states = restore if on else (lambda *a, **k: 0)
+                retention._compute_lower_states = compute if on else (lambda *a, **k: None)
             else:
                 model.lower_states_reused = ctx
             ev = Evaluator(model, dataset, cfg, [args.split], ["translate"], limit=args.limit, progress=False)
@@ -74,7 +77,8 @@ def main() -> None:
             run = out.runs[("translate", args.split)]
             results[name] = (run.outputs, [p.tolist() for p in run.predicted], out.scores)
             print(name, seconds[name][-1], flush=True)
-    model.lower_states_reused, retention._restore_lower_states = reuse, restore
+    model.lower_states_reused = reuse
+    retention._restore_lower_states, retention._compute_lower_states = restore, compute
     (texts_a, traj_a, scores_a), (texts_b, traj_b, scores_b) = results["reused"], results["not_reused"]
     worst = max(abs(x - y) for a, b in zip(traj_a, traj_b) for ra, rb in zip(a, b) for x, y in zip(ra, rb))
     result = {"checkpoint": args.checkpoint, "split": args.split, "samples": len(texts_a),

@@ -97,21 +97,27 @@ def _states_file(cache: Path, model) -> Path:
     return cache.with_name(f"{cache.stem}.lower-{model.adapter.split}.safetensors")
 
 
-def _save_lower_states(model, memo, prompts: list[str], ids: list[list[int]], path: Path) -> None:
-    """Write what decoding handed the memo (``_keep_lower_states``), so that an evaluation
-    reading these outputs from the cache needs no lower stack for their check either."""
-    sequences = _checked_sequences(model.tokenize(prompts, left_pad=True), ids)
-    rows = [(seq, n, states) for (seq, n), new in zip(sequences, ids) if new and (states := memo.peek(seq)) is not None]
-    if rows:
-        write_states(path, rows)
+def _reference_sequences(model, prompts: list[str], ids: list[list[int]]) -> list[tuple[list[int], int]]:
+    """The sequences the drafted check of these outputs runs (``_checked_sequences``), for the
+    rows with new tokens, with their prompt lengths."""
+    return [seq for seq, new in zip(_checked_sequences(model.tokenize(prompts, left_pad=True), ids), ids) if new]
 
 
-def _restore_lower_states(model, memo, prompts: list[str], ids: list[list[int]], path: Path) -> int:
-    """Put the saved states of these outputs' sequences into the memo: only rows whose tokens and
-    prefix are the ones these prompts and outputs give, in the width and dtype of this model.
-    Returns how many rows it put."""
-    sequences = _checked_sequences(model.tokenize(prompts, left_pad=True), ids)
-    wanted = {tuple(seq): n for (seq, n), new in zip(sequences, ids) if new}
+def _save_lower_states(memo, sequences: list[tuple[list[int], int]], path: Path) -> None:
+    """Write what the memo holds of ``sequences``, so that an evaluation reading these outputs
+    from the cache needs no lower stack for their check either."""
+    rows = [(seq, n, states) for seq, n in sequences if (states := memo.peek(seq)) is not None]
+    try:
+        if rows:
+            write_states(path, rows)
+    except OSError:
+        pass  # a read-only cache only costs time
+
+
+def _restore_lower_states(model, memo, sequences: list[tuple[list[int], int]], path: Path) -> int:
+    """Put the saved states of ``sequences`` into the memo: only rows whose tokens and prefix are
+    those, in the width and dtype of this model. Returns how many rows it put."""
+    wanted = {tuple(seq): n for seq, n in sequences}
     put = 0
     for tokens, n, states in read_states(path):
         if wanted.get(tokens) == n and states.shape[1] == model.adapter.hidden_size and states.dtype == model.llm.dtype:
@@ -120,23 +126,18 @@ def _restore_lower_states(model, memo, prompts: list[str], ids: list[list[int]],
     return put
 
 
-def _compute_lower_states(model, memo, prompts: list[str], ids: list[list[int]], path: Path,
+def _compute_lower_states(model, memo, sequences: list[tuple[list[int], int]], path: Path,
                           rows_per_call: int = 48) -> None:
     """Where no saved states serve (a cache written before they were kept, a damaged file): run
-    the sequences below the split now, into the memo, and write them for the next evaluation.
+    ``sequences`` below the split now, into the memo, and write them for the next evaluation.
     The drafted check would run them anyway, and then finds them in the memo."""
-    sequences = [(seq, n) for (seq, n), new in zip(_checked_sequences(model.tokenize(prompts, left_pad=True), ids), ids)
-                 if new]
     for start in range(0, len(sequences), rows_per_call):
         part = sequences[start:start + rows_per_call]
         width = max(len(seq) for seq, _ in part)
         tokens = torch.tensor([seq + [0] * (width - len(seq)) for seq, _ in part], device=model.device)
         mask = torch.tensor([[1] * len(seq) + [0] * (width - len(seq)) for seq, _ in part], device=model.device)
         model.lower_of_distinct(tokens, mask, prefixes=[n for _, n in part])
-    try:
-        _save_lower_states(model, memo, prompts, ids, path)
-    except OSError:
-        pass  # a read-only cache only costs time
+    _save_lower_states(memo, sequences, path)
 
 
 def _cache_file(model, prompts: list[str], max_new_tokens: int | Sequence[int]) -> Path | None:
@@ -176,14 +177,16 @@ def unsplit_reference(model, prompts: Sequence[str], max_new_tokens: int | Seque
     memo = None if model.is_encoder_decoder else getattr(model, "_lower_memo", None)
     saved = _read_cached(cache, len(prompts)) if cache is not None else None
     if saved is not None:
-        if memo is not None and not _restore_lower_states(model, memo, prompts, saved[1], _states_file(cache, model)):
-            _compute_lower_states(model, memo, prompts, saved[1], _states_file(cache, model))
+        if memo is not None:
+            sequences, states = _reference_sequences(model, prompts, saved[1]), _states_file(cache, model)
+            if not _restore_lower_states(model, memo, sequences, states):
+                _compute_lower_states(model, memo, sequences, states)
         return saved
     out = _generate_unsplit_batched(model, prompts, max_new_tokens, batch_size, progress, desc)
     if cache is not None:
+        if memo is not None:
+            _save_lower_states(memo, _reference_sequences(model, prompts, out[1]), _states_file(cache, model))
         try:
-            if memo is not None:
-                _save_lower_states(model, memo, prompts, out[1], _states_file(cache, model))
             write_json(cache, {"texts": out[0], "ids": out[1]}, indent=None)
         except OSError:
             pass  # a read-only cache only costs time
