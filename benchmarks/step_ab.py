@@ -2,6 +2,7 @@
 
     python benchmarks/step_ab.py --config configs/smollm2-135m.yaml --b train.mixed_precision=bf16
     python benchmarks/step_ab.py --config configs/smollm2-135m.yaml --a model.split=15 --b model.split=22
+    python benchmarks/step_ab.py --config configs/smollm2-135m.yaml --a-decoder-autograd   # A: the code before action_bptt.py
 
 On a shared 2-core machine the matmul rate drifts by up to 2x within minutes (79 and 141 GFLOP/s
 half an hour apart on 2026-12-19), so two benchmark runs one after the other compare the
@@ -36,16 +37,20 @@ def build(config: str | None, overrides: list[str], out: str):
     return Trainer(cfg, progress=False)
 
 
-def alternate(trainers, signal: str, steps: int, warmup: int) -> list[list[float]]:
-    """Wall seconds of ``steps`` ``train_step`` calls of each trainer, drawing only ``signal``,
-    taken in turn after ``warmup`` untimed calls each."""
+def alternate(trainers, signal: str, steps: int, warmup: int) -> tuple[list[list[float]], list[list[float]]]:
+    """Wall and CPU seconds of ``steps`` ``train_step`` calls of each trainer, drawing only
+    ``signal``, taken in turn after ``warmup`` untimed calls each. Under steal time (a
+    hypervisor running other guests on these cores) the CPU seconds are the steadier reading."""
     for t in trainers:
         timed_steps(t, signal, 0, warmup)
-    times: list[list[float]] = [[] for _ in trainers]
+    wall: list[list[float]] = [[] for _ in trainers]
+    cpu: list[list[float]] = [[] for _ in trainers]
     for _ in range(steps):
-        for t, out in zip(trainers, times):
-            out.append(timed_steps(t, signal, 1, warmup=0)[0][0])
-    return times
+        for t, w, c in zip(trainers, wall, cpu):
+            (tw,), (tc,) = timed_steps(t, signal, 1, warmup=0)
+            w.append(tw)
+            c.append(tc)
+    return wall, cpu
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -56,9 +61,14 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--signal", action="append", default=[], help="signal(s) to time (default: all of the config's)")
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--steps", type=int, default=6)
+    ap.add_argument("--a-decoder-autograd", action="store_true",
+                    help="setup A differentiates the action decoder with autograd through its loop "
+                         "(ActionDecoder.bptt = False), as the code before crossllm/action_bptt.py did")
     ap.add_argument("--json", default=None, help="also write the result here")
     args = ap.parse_args(argv)
     a = build(args.config, args.a, "/tmp/crossllm-step-ab/a")
+    if args.a_decoder_autograd:
+        a.model.action_decoder.bptt = False
     b = build(args.config, args.b, "/tmp/crossllm-step-ab/b")
     if a.cache is not None:
         prefill(a)
@@ -74,24 +84,31 @@ def main(argv: list[str] | None = None) -> dict:
     if unknown:
         sys.exit(f"error: signal(s) {unknown} are not in this config; valid: {', '.join(a.signals)}")
     rate = matmul_rate()
-    print(f"{a.cfg.model.llm}, batch {a.cfg.train.batch_size}; A: {args.a or 'the config'}; B: {args.b}; "
+    a_setup = args.a + (["ActionDecoder.bptt=False"] if args.a_decoder_autograd else [])
+    print(f"{a.cfg.model.llm}, batch {a.cfg.train.batch_size}; A: {a_setup or 'the config'}; B: {args.b}; "
           f"fp32 matmul rate {rate / 1e9:.1f} GFLOP/s; {machine()}")
-    print(f"{'signal':<16} {'A s/step':>9} {'B s/step':>9} {'B/A':>6}")
+    print(f"{'signal':<16} {'A s/step':>9} {'B s/step':>9} {'B/A':>6} {'A CPU s':>8} {'B CPU s':>8} {'B/A CPU':>8}")
     rows = []
+    pair_ratio = lambda xs, ys: statistics.median(y / x for x, y in zip(xs, ys))  # noqa: E731
     for signal in signals:
-        ta, tb = alternate([a, b], signal, args.steps, args.warmup)
-        ratio = statistics.median(y / x for x, y in zip(ta, tb))
+        (ta, tb), (ca, cb) = alternate([a, b], signal, args.steps, args.warmup)
         rows.append({"signal": signal, "a_s_per_step": statistics.median(ta), "b_s_per_step": statistics.median(tb),
-                     "ratio": ratio, "a_times": ta, "b_times": tb})
-        print(f"{signal:<16} {rows[-1]['a_s_per_step']:>9.3f} {rows[-1]['b_s_per_step']:>9.3f} {ratio:>6.3f}")
+                     "ratio": pair_ratio(ta, tb), "a_times": ta, "b_times": tb,
+                     "a_cpu_s_per_step": statistics.median(ca), "b_cpu_s_per_step": statistics.median(cb),
+                     "cpu_ratio": pair_ratio(ca, cb), "a_cpu_times": ca, "b_cpu_times": cb})
+        r = rows[-1]
+        print(f"{signal:<16} {r['a_s_per_step']:>9.3f} {r['b_s_per_step']:>9.3f} {r['ratio']:>6.3f} "
+              f"{r['a_cpu_s_per_step']:>8.3f} {r['b_cpu_s_per_step']:>8.3f} {r['cpu_ratio']:>8.3f}")
     share = {s: float(p) for s, p in shares.items() if s in signals}
     total = sum(share.values()) or 1.0
-    mix = {k: sum(share[r["signal"]] * r[k] for r in rows) / total for k in ("a_s_per_step", "b_s_per_step")}
+    keys = ("a_s_per_step", "b_s_per_step", "a_cpu_s_per_step", "b_cpu_s_per_step")
+    mix = {k: sum(share[r["signal"]] * r[k] for r in rows) / total for k in keys}
     print(f"{'mix':<16} {mix['a_s_per_step']:>9.3f} {mix['b_s_per_step']:>9.3f} "
-          f"{mix['b_s_per_step'] / mix['a_s_per_step']:>6.3f}")
+          f"{mix['b_s_per_step'] / mix['a_s_per_step']:>6.3f} {mix['a_cpu_s_per_step']:>8.3f} "
+          f"{mix['b_cpu_s_per_step']:>8.3f} {mix['b_cpu_s_per_step'] / mix['a_cpu_s_per_step']:>8.3f}")
     print(f"fp32 matmul rate after the steps {matmul_rate() / 1e9:.1f} GFLOP/s")
     report = {"command": " ".join(sys.argv), "machine": machine(), "matmul_flops_per_s_before": rate,
-              "llm": a.cfg.model.llm, "batch": a.cfg.train.batch_size, "a": args.a, "b": args.b,
+              "llm": a.cfg.model.llm, "batch": a.cfg.train.batch_size, "a": a_setup, "b": args.b,
               "signals": rows, "mix": mix}
     if args.json:
         write_json(args.json, report)

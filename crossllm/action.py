@@ -11,6 +11,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from .action_bptt import DecoderRecurrence
+
 
 @dataclass
 class ActionBatch:
@@ -133,6 +135,11 @@ class ActionDecoder(nn.Module):
     call (docs/benchmarks.md).
     """
 
+    # Training differentiates the recurrence with crossllm/action_bptt.py (a hand-written
+    # backward, about a third faster on CPU). False: autograd through the loop below, the
+    # reference that it is tested against; autocast always takes the loop (its casts).
+    bptt: bool = True
+
     def __init__(self, context_size: int, vision_dim: int, joint_dim: int, hidden: int = 256, layers: int = 2):
         super().__init__()
         self.layers, self.hidden = layers, hidden
@@ -148,6 +155,9 @@ class ActionDecoder(nn.Module):
         weights = [torch.cat([getattr(lstm, f"weight_ih_l{k}"), getattr(lstm, f"weight_hh_l{k}")], 1)
                    for k in range(self.layers)]
         biases = [getattr(lstm, f"bias_ih_l{k}") + getattr(lstm, f"bias_hh_l{k}") for k in range(self.layers)]
+        if self.bptt and torch.is_grad_enabled() and not torch.is_autocast_enabled(context.device.type):
+            return DecoderRecurrence.apply(state[:, :, 0], state[:, :, 1], first_joints, vision, self.out.weight,
+                                           self.out.bias, steps, *weights, *biases)
         joints = first_joints
         outputs = []
         for t in range(steps):  # no host syncs: the loop length is known

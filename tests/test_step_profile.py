@@ -64,11 +64,14 @@ def test_step_ab_times_both_setups_on_the_same_batches(tiny_dir, tmp_path, monke
     import step_ab
 
     drawn = {"a": [], "b": []}
+    bptt = {"a": set(), "b": set()}
     plain = Trainer.train_step
 
     def spy(self):
         out = plain(self)
-        drawn["b" if self.cfg.train.mixed_precision == "bf16" else "a"].append(out["signal"])
+        setup = "b" if self.cfg.train.mixed_precision == "bf16" else "a"
+        drawn[setup].append(out["signal"])
+        bptt[setup].add(self.model.action_decoder.bptt)
         return out
 
     monkeypatch.setattr(Trainer, "train_step", spy)
@@ -76,9 +79,11 @@ def test_step_ab_times_both_setups_on_the_same_batches(tiny_dir, tmp_path, monke
               "model.action.hidden=32", "model.cmt.ff=64"]
     report = step_ab.main(["--steps", "2", "--warmup", "1", "--signal", "describe", "--signal", "translate",
                            *[f"--a={o}" for o in common], *[f"--b={o}" for o in common],
-                           "--b", "train.mixed_precision=bf16"])
+                           "--b", "train.mixed_precision=bf16", "--a-decoder-autograd"])
     assert drawn["a"] == drawn["b"] == ["describe"] * 3 + ["translate"] * 3
+    assert bptt == {"a": {False}, "b": {True}}
     assert [r["signal"] for r in report["signals"]] == ["describe", "translate"]
     for row in report["signals"]:
         assert len(row["a_times"]) == len(row["b_times"]) == 2 and row["ratio"] > 0
+        assert len(row["a_cpu_times"]) == len(row["b_cpu_times"]) == 2 and row["cpu_ratio"] > 0
     assert report["mix"]["a_s_per_step"] > 0 and report["mix"]["b_s_per_step"] > 0

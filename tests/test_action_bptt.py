@@ -1,0 +1,47 @@
+"""The action decoder's hand-written backpropagation through time (crossllm/action_bptt.py)."""
+import pytest
+import torch
+
+from crossllm.action import ActionDecoder
+from crossllm.action_bptt import DecoderRecurrence
+
+
+@pytest.mark.parametrize("layers", [1, 2, 3])
+def test_decoder_recurrence_passes_gradcheck(layers):
+    """Float64 finite differences for every input: initial states, first joints, vision
+    (longer than the steps run), output layer, and each layer's weights and biases."""
+    torch.manual_seed(layers)
+    b, h, v, j, steps = 3, 4, 3, 2, 5
+    leaf = lambda *s: torch.randn(*s, dtype=torch.float64, requires_grad=True)  # noqa: E731
+    weights = [leaf(4 * h, (v + j if k == 0 else h) + h) for k in range(layers)]
+    biases = [leaf(4 * h) for _ in range(layers)]
+    args = (leaf(b, layers, h), leaf(b, layers, h), leaf(b, j), leaf(b, steps + 2, v), leaf(j, h), leaf(j))
+    fn = lambda h0, c0, fj, vis, wo, bo, *p: DecoderRecurrence.apply(h0, c0, fj, vis, wo, bo, steps, *p)  # noqa: E731
+    assert torch.autograd.gradcheck(fn, (*args, *weights, *biases))
+
+
+def _run(dec, bptt, ctx, first, vision, steps, target):
+    dec.bptt = bptt
+    for t in (ctx, first, vision):
+        t.grad = None
+    dec.zero_grad()
+    y = dec(ctx, first, vision, steps)
+    torch.nn.functional.mse_loss(y, target).backward()
+    return [y.detach(), ctx.grad, first.grad, vision.grad] + [p.grad for p in dec.parameters()]
+
+
+def test_decoder_bptt_equals_autograd_through_the_loop():
+    """The shipped sizes' shape (2 layers, fp32), smaller: same output, same gradients."""
+    torch.manual_seed(0)
+    dec = ActionDecoder(24, 6, 4, 32, 2)
+    ctx, first = torch.randn(8, 24, requires_grad=True), torch.randn(8, 4).tanh().requires_grad_()
+    vision, target = torch.randn(8, 21, 6, requires_grad=True), torch.randn(8, 20, 4).tanh()
+    ref = _run(dec, False, ctx, first, vision, 20, target)
+    new = _run(dec, True, ctx, first, vision, 20, target)
+    torch.testing.assert_close(new[0], ref[0], atol=1e-6, rtol=0)
+    for a, b in zip(ref[1:], new[1:]):
+        torch.testing.assert_close(b, a, atol=1e-6, rtol=1e-5)
+    assert vision.grad[:, 20].abs().max() == 0  # the step no output reads
+    dec.bptt = True
+    with torch.no_grad():  # inference runs the loop; same numbers
+        torch.testing.assert_close(dec(ctx, first, vision, 20), ref[0], atol=1e-6, rtol=0)
