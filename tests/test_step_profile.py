@@ -87,3 +87,19 @@ def test_step_ab_times_both_setups_on_the_same_batches(tiny_dir, tmp_path, monke
         assert len(row["a_times"]) == len(row["b_times"]) == 2 and row["ratio"] > 0
         assert len(row["a_cpu_times"]) == len(row["b_cpu_times"]) == 2 and row["cpu_ratio"] > 0
     assert report["mix"]["a_s_per_step"] > 0 and report["mix"]["b_s_per_step"] > 0
+
+
+def test_decoder_bptt_benchmark_times_each_setup_in_turn(monkeypatch):
+    """benchmarks/decoder_bptt.py: the hand-written backward runs in exactly the BPTT half."""
+    import decoder_bptt
+
+    from crossllm.action_bptt import DecoderRecurrence
+
+    calls = []
+    plain = DecoderRecurrence.backward
+    monkeypatch.setattr(DecoderRecurrence, "backward", staticmethod(lambda ctx, g: calls.append(1) or plain(ctx, g)))
+    monkeypatch.setattr(decoder_bptt, "matmul_rate", lambda: 1e9)
+    report = decoder_bptt.main(["--batch", "3", "--steps", "4", "--pairs", "2"])
+    assert len(calls) == 1 + 2  # the warm-up and each pair's BPTT run; none for autograd's
+    (row,) = report["rows"]
+    assert row["batch"] == 3 and row["ratio"] > 0 and row["cpu_ratio"] > 0
