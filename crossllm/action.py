@@ -136,8 +136,9 @@ class ActionDecoder(nn.Module):
     """
 
     # Training differentiates the recurrence with crossllm/action_bptt.py (a hand-written
-    # backward, about a third faster on CPU). False: autograd through the loop below, the
-    # reference that it is tested against; autocast always takes the loop (its casts).
+    # backward: a quarter faster at batch 16 on CPU, even at 64; docs/benchmarks.md). False:
+    # autograd through the loop below, the reference that it is tested against; autocast
+    # always takes the loop (its casts).
     bptt: bool = True
 
     def __init__(self, context_size: int, vision_dim: int, joint_dim: int, hidden: int = 256, layers: int = 2):
