@@ -20,13 +20,17 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine, matmul_rate, write_json  # noqa: E402
 
+from crossllm.schema import ActionConfig  # noqa: E402
+
+VISION, JOINTS = ActionConfig.vision_dim, ActionConfig.joint_dim  # NICO's per-step features
+
 
 def one(decoder, bptt: bool, batch: int, steps: int) -> tuple[float, float, float]:
     """(wall, CPU, forward wall) seconds of one forward + backward."""
     decoder.bptt = bptt
     context = torch.randn(batch, decoder.init_state.in_features, requires_grad=True)
-    first, vision = torch.randn(batch, 10).tanh(), torch.randn(batch, steps + 1, 30)
-    target = torch.randn(batch, steps, 10).tanh()
+    first, vision = torch.randn(batch, JOINTS).tanh(), torch.randn(batch, steps + 1, VISION)
+    target = torch.randn(batch, steps, JOINTS).tanh()
     c0, t0 = time.process_time(), time.perf_counter()
     y = decoder(context, first, vision, steps)
     t1 = time.perf_counter()
@@ -44,7 +48,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     torch.manual_seed(0)
-    decoder = ActionDecoder(512, 30, 10)
+    decoder = ActionDecoder(512, VISION, JOINTS)
     rate = matmul_rate()
     print(f"fp32 matmul rate {rate / 1e9:.1f} GFLOP/s; {machine()}")
     rows = []

@@ -151,7 +151,6 @@ class ActionDecoder(nn.Module):
     def forward(self, context: Tensor, first_joints: Tensor, vision: Tensor, steps: int) -> Tensor:
         """(B, steps, J): the joints at time 1..steps, each fed back as the next input."""
         state = self.init_state(context).view(context.shape[0], self.layers, 2, self.hidden)
-        h, c = list(state[:, :, 0].unbind(1)), list(state[:, :, 1].unbind(1))
         lstm = self.lstm
         weights = [torch.cat([getattr(lstm, f"weight_ih_l{k}"), getattr(lstm, f"weight_hh_l{k}")], 1)
                    for k in range(self.layers)]
@@ -159,6 +158,7 @@ class ActionDecoder(nn.Module):
         if self.bptt and torch.is_grad_enabled() and not torch.is_autocast_enabled(context.device.type):
             return DecoderRecurrence.apply(state[:, :, 0], state[:, :, 1], first_joints, vision, self.out.weight,
                                            self.out.bias, steps, *weights, *biases)
+        h, c = list(state[:, :, 0].unbind(1)), list(state[:, :, 1].unbind(1))
         joints = first_joints
         outputs = []
         for t in range(steps):  # no host syncs: the loop length is known

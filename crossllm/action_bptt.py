@@ -43,7 +43,7 @@ class DecoderRecurrence(torch.autograd.Function):
         joints = first_joints
         for t in range(steps):
             for k in range(layers):
-                step_in, width = inputs[k][t], (v + j if k == 0 else hidden)
+                step_in, width = inputs[k][t], weights[k].shape[1] - hidden  # x's width
                 if k == 0:
                     step_in[:, :v], step_in[:, v:width] = vision[:, t], joints
                 else:
@@ -94,7 +94,7 @@ class DecoderRecurrence(torch.autograd.Function):
                 torch.mul(scale_gates[k][t][:, 3], dh[k], out=dg[:, 3])
                 dc[k] = dck * gates[k][t][:, 1]
                 d_in = dg.view(b, 4 * hidden) @ weights[k]
-                width = v + j if k == 0 else hidden
+                width = weights[k].shape[1] - hidden
                 dh[k] = d_in[:, width:]
                 if k:
                     dh[k - 1] = dh[k - 1] + d_in[:, :width]
