@@ -3,6 +3,7 @@
     python benchmarks/step_ab.py --config configs/smollm2-135m.yaml --b train.mixed_precision=bf16
     python benchmarks/step_ab.py --config configs/smollm2-135m.yaml --a model.split=15 --b model.split=22
     python benchmarks/step_ab.py --config configs/smollm2-135m.yaml --a-decoder-autograd   # A: the code before action_bptt.py
+    python benchmarks/step_ab.py --config configs/smollm2-135m.yaml --a-decoder-full-length   # A: every row to the longest
 
 On a shared 2-core machine the matmul rate drifts by up to 2x within minutes (79 and 141 GFLOP/s
 half an hour apart on 2026-12-19), so two benchmark runs one after the other compare the
@@ -64,11 +65,16 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--a-decoder-autograd", action="store_true",
                     help="setup A differentiates the action decoder with autograd through its loop "
                          "(ActionDecoder.bptt = False), as the code before crossllm/action_bptt.py did")
+    ap.add_argument("--a-decoder-full-length", action="store_true",
+                    help="setup A runs every row of the action decoder to the batch's longest "
+                         "(ActionDecoder.by_length = False), as the code before rows stopped at their length")
     ap.add_argument("--json", default=None, help="also write the result here")
     args = ap.parse_args(argv)
     a = build(args.config, args.a, "/tmp/crossllm-step-ab/a")
     if args.a_decoder_autograd:
         a.model.action_decoder.bptt = False
+    if args.a_decoder_full_length:
+        a.model.action_decoder.by_length = False
     b = build(args.config, args.b, "/tmp/crossllm-step-ab/b")
     if a.cache is not None:
         prefill(a)
@@ -84,7 +90,8 @@ def main(argv: list[str] | None = None) -> dict:
     if unknown:
         sys.exit(f"error: signal(s) {unknown} are not in this config; valid: {', '.join(a.signals)}")
     rate = matmul_rate()
-    a_setup = args.a + (["ActionDecoder.bptt=False"] if args.a_decoder_autograd else [])
+    a_setup = (args.a + (["ActionDecoder.bptt=False"] if args.a_decoder_autograd else [])
+               + (["ActionDecoder.by_length=False"] if args.a_decoder_full_length else []))
     print(f"{a.cfg.model.llm}, batch {a.cfg.train.batch_size}; A: {a_setup or 'the config'}; B: {args.b}; "
           f"fp32 matmul rate {rate / 1e9:.1f} GFLOP/s; {machine()}")
     print(f"{'signal':<16} {'A s/step':>9} {'B s/step':>9} {'B/A':>6} {'A CPU s':>8} {'B CPU s':>8} {'B/A CPU':>8}")

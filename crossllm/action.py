@@ -6,6 +6,7 @@ the decoder ends in tanh for that reason.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import accumulate
 
 import torch
 import torch.nn.functional as F
@@ -69,6 +70,12 @@ def _length_groups(lengths: list[int]) -> list[list[int]]:
     return groups
 
 
+# CPU autocast runs the fused LSTM layer in bf16 through oneDNN, which has such a kernel only
+# with AVX-512; elsewhere (AVX2 laptops and servers) it fails to build one, so the encoder's
+# LSTM runs in fp32 there (tests/test_cache.py's bf16 test, on such a machine).
+_CPU_LOW_PRECISION_LSTM = torch.backends.cpu.get_cpu_capability().startswith("AVX512")
+
+
 class ActionEncoder(nn.Module):
     """Bidirectional LSTM over [vision ⊕ joints]; padded steps never reach a valid output.
 
@@ -123,6 +130,10 @@ class ActionEncoder(nn.Module):
         lstm = self.lstm
         weights = [getattr(lstm, f"{w}_l{layer}{suffix}") for w in ("weight_ih", "weight_hh", "bias_ih", "bias_hh")]
         zeros = x.new_zeros(1, x.shape[0], lstm.hidden_size)
+        if x.device.type == "cpu" and torch.is_autocast_enabled("cpu") and not _CPU_LOW_PRECISION_LSTM:
+            with torch.autocast("cpu", enabled=False):
+                x, zeros = x.float(), zeros.float()
+                return torch.lstm(x, (zeros, zeros), weights, True, 1, 0.0, self.training, False, True)[0]
         return torch.lstm(x, (zeros, zeros), weights, True, 1, 0.0, self.training, False, True)[0]
 
 
@@ -140,6 +151,9 @@ class ActionDecoder(nn.Module):
     # autograd through the loop below, the reference that it is tested against; autocast
     # always takes the loop (its casts).
     bptt: bool = True
+    # Rows stop at their own length (``forward``'s ``lengths``). False: every row runs the
+    # batch's longest, as before; the reference, and ``benchmarks/step_ab.py``'s A.
+    by_length: bool = True
 
     def __init__(self, context_size: int, vision_dim: int, joint_dim: int, hidden: int = 256, layers: int = 2):
         super().__init__()
@@ -148,25 +162,46 @@ class ActionDecoder(nn.Module):
         self.lstm = nn.LSTM(vision_dim + joint_dim, hidden, num_layers=layers, batch_first=True)
         self.out = nn.Linear(hidden, joint_dim)
 
-    def forward(self, context: Tensor, first_joints: Tensor, vision: Tensor, steps: int) -> Tensor:
-        """(B, steps, J): the joints at time 1..steps, each fed back as the next input."""
+    def forward(self, context: Tensor, first_joints: Tensor, vision: Tensor, steps: int,
+                lengths: Tensor | None = None) -> Tensor:
+        """(B, steps, J): the joints at time 1..steps, each fed back as the next input.
+        ``lengths`` (B,): the steps each row needs (its action's length - 1); a row stops
+        there and its later outputs are zero. Nothing reads them (the joint loss and
+        ``act`` are masked to the length), and the recurrence is causal, so the other
+        outputs are those of running every row to ``steps``."""
+        b = context.shape[0]
+        active, order = (b,) * steps, None
+        if lengths is not None and self.by_length:
+            counts = torch.bincount(lengths.clamp(max=steps).cpu(), minlength=steps + 1).tolist()
+            active = tuple(accumulate(reversed(counts[1:])))[::-1]  # rows with more than t steps
+            if active and active[-1] < b:  # longest first: the running rows are a prefix
+                order = torch.argsort(lengths.to(context.device), descending=True, stable=True)
+                context, first_joints, vision = context[order], first_joints[order], vision[order]
         state = self.init_state(context).view(context.shape[0], self.layers, 2, self.hidden)
         lstm = self.lstm
         weights = [torch.cat([getattr(lstm, f"weight_ih_l{k}"), getattr(lstm, f"weight_hh_l{k}")], 1)
                    for k in range(self.layers)]
         biases = [getattr(lstm, f"bias_ih_l{k}") + getattr(lstm, f"bias_hh_l{k}") for k in range(self.layers)]
         if self.bptt and torch.is_grad_enabled() and not torch.is_autocast_enabled(context.device.type):
-            return DecoderRecurrence.apply(state[:, :, 0], state[:, :, 1], first_joints, vision, self.out.weight,
-                                           self.out.bias, steps, *weights, *biases)
+            out = DecoderRecurrence.apply(state[:, :, 0], state[:, :, 1], first_joints, vision, self.out.weight,
+                                          self.out.bias, active, *weights, *biases)
+        else:
+            out = self._loop(state, first_joints, vision, active, weights, biases)
+        if order is None:
+            return out
+        return out[torch.argsort(order)]
+
+    def _loop(self, state: Tensor, joints: Tensor, vision: Tensor, active: tuple[int, ...],
+              weights: list[Tensor], biases: list[Tensor]) -> Tensor:
         h, c = list(state[:, :, 0].unbind(1)), list(state[:, :, 1].unbind(1))
-        joints = first_joints
+        b = state.shape[0]
         outputs = []
-        for t in range(steps):  # no host syncs: the loop length is known
-            x = torch.cat([vision[:, t], joints], -1)
+        for t, n in enumerate(active):  # no host syncs: the loop and its rows are known
+            x = torch.cat([vision[:n, t], joints[:n]], -1)
             for k in range(self.layers):
-                i, f, g, o = F.linear(torch.cat([x, h[k]], -1), weights[k], biases[k]).chunk(4, -1)
-                c[k] = torch.sigmoid(f) * c[k] + torch.sigmoid(i) * torch.tanh(g)
+                i, f, g, o = F.linear(torch.cat([x, h[k][:n]], -1), weights[k], biases[k]).chunk(4, -1)
+                c[k] = torch.sigmoid(f) * c[k][:n] + torch.sigmoid(i) * torch.tanh(g)
                 h[k] = x = torch.sigmoid(o) * torch.tanh(c[k])
             joints = torch.tanh(self.out(x))
-            outputs.append(joints)
+            outputs.append(F.pad(joints, (0, 0, 0, b - n)))
         return torch.stack(outputs, dim=1)

@@ -243,3 +243,21 @@ def test_bf16_autocast_trains_every_signal_like_fp32(family, tiny_dir, tmp_path)
         assert all(p.dtype == torch.float32 for p in m.parameters() if p.requires_grad)
     for signal in trainer.signals:
         assert losses["bf16", signal] == pytest.approx(losses["no", signal], rel=0.05), signal
+
+
+def test_encoder_lstm_under_cpu_autocast_without_avx512_runs_fp32(monkeypatch):
+    """Where oneDNN has no bf16 LSTM kernel (no AVX-512), CPU autocast runs the encoder's
+    fused LSTM in fp32: the encoding is the fp32 one, and gradients reach the weights."""
+    import crossllm.action as action
+
+    monkeypatch.setattr(action, "_CPU_LOW_PRECISION_LSTM", False)
+    torch.manual_seed(0)
+    enc = ActionEncoder(6, 8, 2)
+    x, lengths = torch.randn(3, 5, 6), torch.tensor([5, 3, 4])
+    ref = enc(x, lengths)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = enc(x, lengths)
+    assert out.dtype == torch.float32
+    torch.testing.assert_close(out, ref, atol=1e-6, rtol=0)
+    out.sum().backward()
+    assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in enc.parameters())

@@ -71,7 +71,7 @@ def test_step_ab_times_both_setups_on_the_same_batches(tiny_dir, tmp_path, monke
         out = plain(self)
         setup = "b" if self.cfg.train.mixed_precision == "bf16" else "a"
         drawn[setup].append(out["signal"])
-        bptt[setup].add(self.model.action_decoder.bptt)
+        bptt[setup].add((self.model.action_decoder.bptt, self.model.action_decoder.by_length))
         return out
 
     monkeypatch.setattr(Trainer, "train_step", spy)
@@ -79,9 +79,10 @@ def test_step_ab_times_both_setups_on_the_same_batches(tiny_dir, tmp_path, monke
               "model.action.hidden=32", "model.cmt.ff=64"]
     report = step_ab.main(["--steps", "2", "--warmup", "1", "--signal", "describe", "--signal", "translate",
                            *[f"--a={o}" for o in common], *[f"--b={o}" for o in common],
-                           "--b", "train.mixed_precision=bf16", "--a-decoder-autograd"])
+                           "--b", "train.mixed_precision=bf16", "--a-decoder-autograd",
+                           "--a-decoder-full-length"])
     assert drawn["a"] == drawn["b"] == ["describe"] * 3 + ["translate"] * 3
-    assert bptt == {"a": {False}, "b": {True}}
+    assert bptt == {"a": {(False, False)}, "b": {(True, True)}}
     assert [r["signal"] for r in report["signals"]] == ["describe", "translate"]
     for row in report["signals"]:
         assert len(row["a_times"]) == len(row["b_times"]) == 2 and row["ratio"] > 0
