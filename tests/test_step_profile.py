@@ -104,3 +104,29 @@ def test_decoder_bptt_benchmark_times_each_setup_in_turn(monkeypatch):
     assert len(calls) == 1 + 2  # the warm-up and each pair's BPTT run; none for autograd's
     (row,) = report["rows"]
     assert row["batch"] == 3 and row["ratio"] > 0 and row["cpu_ratio"] > 0
+
+
+def test_decoder_benchmark_by_length_runs_rows_to_their_own_length_only_in_b(monkeypatch):
+    """benchmarks/decoder_bptt.py --compare by-length: lengths drawn from the training split;
+    A runs every row to the longest, B stops each row at its own; both the hand-written backward."""
+    import decoder_bptt
+
+    from crossllm.action_bptt import DecoderRecurrence
+    from crossllm.data import load_dataset
+
+    dataset = load_dataset("synthetic")
+    lengths = {len(s.joints) - 1 for s in dataset.split("train")}
+    assert len(lengths) > 1  # else the comparison shows nothing
+    seen = []
+    plain = DecoderRecurrence.apply
+    monkeypatch.setattr(DecoderRecurrence, "apply", lambda *a: seen.append(a[6]) or plain(*a))
+    monkeypatch.setattr(decoder_bptt, "load_data", lambda: (dataset, "synthetic"))
+    monkeypatch.setattr(decoder_bptt, "matmul_rate", lambda: 1e9)
+    report = decoder_bptt.main(["--compare", "by-length", "--batch", "6", "--pairs", "2"])
+    assert len(seen) == 2 * (1 + 2)
+    full, stopping = seen[0::2], seen[1::2]  # A, B in turn
+    assert all(set(active) == {6} for active in full)
+    assert all(len(s) == len(f) and max(s) == 6 and min(s) < 6 for f, s in zip(full, stopping))
+    assert all(max(lengths) >= len(f) >= min(lengths) for f in full)
+    (row,) = report["rows"]
+    assert report["lengths_from"] == "synthetic" and row["ratio"] > 0 and row["cpu_ratio"] > 0
