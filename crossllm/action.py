@@ -172,6 +172,7 @@ class ActionDecoder(nn.Module):
         b = context.shape[0]
         active, order = (b,) * steps, None
         if lengths is not None and self.by_length:
+            # the one host read per call: the loop's row counts must be known before it runs
             counts = torch.bincount(lengths.clamp(max=steps).cpu(), minlength=steps + 1).tolist()
             active = tuple(accumulate(reversed(counts[1:])))[::-1]  # rows with more than t steps
             if active and active[-1] < b:  # longest first: the running rows are a prefix
