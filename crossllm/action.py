@@ -129,11 +129,10 @@ class ActionEncoder(nn.Module):
     def _direction(self, x: Tensor, layer: int, suffix: str) -> Tensor:
         lstm = self.lstm
         weights = [getattr(lstm, f"{w}_l{layer}{suffix}") for w in ("weight_ih", "weight_hh", "bias_ih", "bias_hh")]
-        zeros = x.new_zeros(1, x.shape[0], lstm.hidden_size)
         if x.device.type == "cpu" and torch.is_autocast_enabled("cpu") and not _CPU_LOW_PRECISION_LSTM:
             with torch.autocast("cpu", enabled=False):
-                x, zeros = x.float(), zeros.float()
-                return torch.lstm(x, (zeros, zeros), weights, True, 1, 0.0, self.training, False, True)[0]
+                return self._direction(x.float(), layer, suffix)
+        zeros = x.new_zeros(1, x.shape[0], lstm.hidden_size)
         return torch.lstm(x, (zeros, zeros), weights, True, 1, 0.0, self.training, False, True)[0]
 
 
@@ -178,7 +177,7 @@ class ActionDecoder(nn.Module):
             if active and active[-1] < b:  # longest first: the running rows are a prefix
                 order = torch.argsort(lengths.to(context.device), descending=True, stable=True)
                 context, first_joints, vision = context[order], first_joints[order], vision[order]
-        state = self.init_state(context).view(context.shape[0], self.layers, 2, self.hidden)
+        state = self.init_state(context).view(b, self.layers, 2, self.hidden)
         lstm = self.lstm
         weights = [torch.cat([getattr(lstm, f"weight_ih_l{k}"), getattr(lstm, f"weight_hh_l{k}")], 1)
                    for k in range(self.layers)]

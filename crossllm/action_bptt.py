@@ -68,8 +68,9 @@ class DecoderRecurrence(torch.autograd.Function):
             joints = torch.tanh(torch.addmm(out_bias, h[-1], out_weight.t()), out=joints_out[rows])
         ctx.save_for_backward(h0, c0, out_weight, joints_out, *weights, *inputs, *gates, *cells, *tanh_cells)
         ctx.layers, ctx.active, ctx.offsets, ctx.vision_steps, ctx.widths = layers, active, offsets, vision.shape[1], (v, j)
-        place = _places(active, b, h0.device)
-        return h0.new_zeros(len(active) * b, j).index_copy_(0, place, joints_out).view(len(active), b, j).transpose(0, 1)
+        ctx.places = _places(active, b, h0.device)  # an index, not autograd's: kept on ctx
+        grid = h0.new_zeros(len(active) * b, j).index_copy_(0, ctx.places, joints_out)
+        return grid.view(len(active), b, j).transpose(0, 1)
 
     @staticmethod
     def backward(ctx, grad: Tensor):
@@ -77,7 +78,7 @@ class DecoderRecurrence(torch.autograd.Function):
         h0, c0, out_weight, joints_out, *rest = ctx.saved_tensors
         weights, inputs, gates, cells, tanh_cells = (rest[i * layers:(i + 1) * layers] for i in range(5))
         b, hidden = h0.shape[0], h0.shape[-1]
-        grad = grad.transpose(0, 1).reshape(len(active) * b, j).index_select(0, _places(active, b, grad.device))
+        grad = grad.transpose(0, 1).reshape(len(active) * b, j).index_select(0, ctx.places)
         # what each step's backward multiplies the incoming gradients with, for all steps at once
         scale_joints = 1 - joints_out.square()
         scale_gates, scale_cell = [], []
