@@ -1,10 +1,10 @@
 # The full baseline comparison on SmolLM2-135M-Instruct (offline): every method trains
 # the smollm2-135m.yaml budget (600 steps of batch 16, about 9 epochs of CLANT) with its
 # recipe and the same seed, then is evaluated on 64 test samples per signal (evenly spaced)
-# with the 9 robustness patterns. On 2 CPU cores the CMT trains in about 20 minutes, early
-# fusion in about 2.5x that (docs/baselines.md); each evaluation takes minutes more (a full
-# 360-sample translate alone takes ~15 min per method). It resumes: run the same command
-# again after a stop. configs/compare-quick.yaml is the minutes version.
+# with the 9 robustness patterns. Measured on 2 CPU cores (docs/baselines.md, 600 steps):
+# early fusion's median step is 1.7x the CMT's (2.74 s against 1.60 s); training took 2,342 s
+# (early fusion) and 1,249 s (CMT + LoRA), each evaluation 140-230 s. It resumes: run the same
+# command again after a stop. configs/compare-quick.yaml is the minutes version.
 methods: [cmt, lora-early-fusion, cmt-lora]
 run:
   model:

@@ -8,9 +8,10 @@
 # SmolLM2's 10x, |W·x|/|h| was 0.12 at step 136 (SmolLM2: 0.93) and only 12.5 % of the probe's
 # describe outputs changed with the action (SmolLM2: 75 %). Adam moves W by ~lr per step
 # whatever the gradient's scale, so 75x gives W the SmolLM2 recipe's speed relative to |h|.
-# Measured (docs/results.md, 1 seed, full test split): describe 95.8 %, sensitivity 100 %,
-# execute NRMSE 0.57 %, successful 100 %, perfect 53.9 % (the decoder at 3x and describe holding
-# the final pose, the previous config: describe 96.9 %, NRMSE 0.99 %, perfect 11.1 %).
+# Measured (docs/results.md, 3 seeds, full test split, mean (min-max)): describe 96.9 %
+# (95.8-98.1), sensitivity 100 %, execute NRMSE 0.58 % (0.57-0.60), successful 99.9 % (99.7-100),
+# perfect 57.9 % (53.9-62.8) (the decoder at 3x and describe holding the final pose, the previous
+# config, seed 0: describe 96.9 %, NRMSE 0.99 %, perfect 11.1 %).
 model:
   llm: gemma3-270m
   split: 9

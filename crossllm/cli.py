@@ -16,6 +16,12 @@ data_app = typer.Typer(no_args_is_help=True, help="Data set commands.")
 app.add_typer(data_app, name="data")
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+# crossllm's defaults are the CrossT5 paper's settings, made for an encoder-decoder LLM; a
+# decoder-only one trained on them learns an action-independent offset (docs/recipe.md)
+DEFAULTS_ON_DECODER_ONLY = (
+    "note: no --config, so this trains on crossllm's defaults (the CrossT5 paper's settings), on which a "
+    "decoder-only model learns to ignore the action (docs/recipe.md); the measured decoder-only recipe is "
+    "--config smollm2-135m --llm <model> --set model.split=null")
 
 
 def _config_path(name: Optional[str]) -> Optional[Path]:
@@ -57,6 +63,8 @@ def train(
     typer.echo(f"writing to {Path(cfg.out).expanduser().resolve()}"  # nothing is written outside these
                + (f" and the cache {Path(cache).expanduser().resolve()}" if cache else ""))
     trainer = Trainer(cfg, progress=not quiet)
+    if config is None and not trainer.model.is_encoder_decoder:
+        typer.echo(DEFAULTS_ON_DECODER_ONLY)
     result = trainer.fit(resume=resume)
     typer.echo(f"trained {result.step} steps ({result.epoch:.2f} epochs) in {result.wall_time:.1f} s; "
                f"checkpoint: {result.final_checkpoint}")

@@ -54,3 +54,12 @@ def test_errors_are_one_line_messages_not_tracebacks(tmp_path):
     res = subprocess.run([sys.executable, "-m", "crossllm", "train", "--set", "train.lr=-1", "--data", "synthetic"],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and "train.lr must be > 0" in res.stderr and "Traceback" not in res.stderr
+
+
+@pytest.mark.parametrize("family", ["llama", "t5"])
+def test_train_without_config_names_the_decoder_only_recipe(tiny_dir, tmp_path, family):
+    """Bare defaults are the paper's encoder-decoder settings: a decoder-only model is pointed to its recipe."""
+    res = runner.invoke(app, ["train", "--llm", str(tiny_dir(family)), "--data", "synthetic", "--max-steps", "1",
+                              "--batch-size", "2", "--out", str(tmp_path / "run"), "--quiet", "--no-show", *TINY])
+    assert res.exit_code == 0, res.output
+    assert ("--config smollm2-135m" in res.output) == (family == "llama")
