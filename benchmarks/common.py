@@ -81,7 +81,7 @@ def model_dirs(names: list[str], dataset, work: Path) -> dict[str, str]:
     """Benchmark name -> what ``CrossModel.from_pretrained`` loads."""
     from crossllm.testing import build_tiny_llm
 
-    known = ("t5-small", "tiny-t5", "smollm2")
+    known = ("t5-small", "tiny-t5", "tiny-llama", "smollm2")
     out = {}
     for name in names:
         if name == "t5-small":
@@ -89,6 +89,9 @@ def model_dirs(names: list[str], dataset, work: Path) -> dict[str, str]:
         elif name == "tiny-t5":
             d = work / "tiny-t5"
             out[name] = str(d if (d / "config.json").is_file() else build_tiny_llm("t5", d))
+        elif name == "tiny-llama":
+            d = work / "tiny-llama"
+            out[name] = str(d if (d / "config.json").is_file() else build_tiny_llm("llama", d))
         elif name == "smollm2":
             out[name] = "smollm2-135m-instruct"
         else:
@@ -96,19 +99,27 @@ def model_dirs(names: list[str], dataset, work: Path) -> dict[str, str]:
     return out
 
 
-def matmul_rate(n: int = 2048, repeats: int = 10) -> float:
+def matmul_rate(n: int = 2048, repeats: int = 10, device: str = "cpu") -> float:
     """This machine's fp32 matmul rate in FLOP/s, from the fastest of ``repeats`` square
     ``n``-sized products (the BLAS library's best case; the fastest, as the others mostly
-    measure other processes sharing the cores)."""
-    a, b = torch.randn(n, n), torch.randn(n, n)
+    measure other processes sharing the cores). On ``cuda``: the GPU's, TF32 as torch allows it."""
+    a, b = torch.randn(n, n, device=device), torch.randn(n, n, device=device)
     for _ in range(2):
         a @ b
     times = []
     for _ in range(repeats):
+        sync(device)
         t0 = time.perf_counter()
         a @ b
+        sync(device)
         times.append(time.perf_counter() - t0)
     return 2 * n ** 3 / min(times)
+
+
+def sync(device=None) -> None:
+    """Wait for the GPU's queued work (a no-op on CPU), so that wall times cover it."""
+    if torch.cuda.is_available() and torch.device(device or "cuda").type == "cuda" and torch.cuda.is_initialized():
+        torch.cuda.synchronize()
 
 
 def _lstm_flops(input_shape, w_ih, w_hh, *args, **kwargs) -> int:
@@ -189,8 +200,10 @@ def timed_steps(trainer, signal: str, steps: int, warmup: int = 1) -> tuple[list
         trainer.train_step()
     wall, cpu = [], []
     for _ in range(steps):
+        sync()
         c0, t0 = time.process_time(), time.perf_counter()
         trainer.train_step()
+        sync()
         wall.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
     return wall, cpu

@@ -46,7 +46,7 @@ def bench_model(name: str, path: str, dataset, args) -> list[dict]:
     from crossllm.config import TaskConfig
     from crossllm.tasks.signals import translate_prompt
 
-    model = CrossModel.from_pretrained(path, cmt={"residual_init": "random"}).eval()
+    model = CrossModel.from_pretrained(path, cmt={"residual_init": "random"}).to(args.device).eval()
     prompts = [translate_prompt(model, TaskConfig(), s.sentence) for s in dataset.split("test")[: args.samples]]
     model.generate_text(prompts[:2], max_new_tokens=2)  # warm-up
     reference, rows = None, []
@@ -74,6 +74,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--batch", type=int, default=64, help="prompts per generate call in the batched modes")
     ap.add_argument("--tokens", type=int, default=60)
     ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     ap.add_argument("--work", default=str(Path(tempfile.gettempdir()) / "crossllm-bench"))
     ap.add_argument("--json", default="benchmarks/results/eval_throughput.json")
     args = ap.parse_args(argv)

@@ -61,7 +61,7 @@ def bench_model(name: str, path: str, dataset, source: str, args, rate: float) -
     from crossllm.train import Trainer
 
     with tempfile.TemporaryDirectory() as out:
-        overrides = [f"model.llm={path}", f"train.batch_size={args.batch}", "train.device=cpu", f"out={out}",
+        overrides = [f"model.llm={path}", f"train.batch_size={args.batch}", f"train.device={args.device}", f"out={out}",
                      f"data.source={source}"] + args.set
         cfg = load_config(None, overrides)
         t0 = time.perf_counter()
@@ -100,6 +100,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--steps", type=int, default=5, help="timed steps per signal (median reported)")
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
+    ap.add_argument("--device", default="cpu", choices=["cpu", "cuda"],
+                    help="train.device; on cuda the matmul rate is the GPU's fp32 one and the fused LSTM is not counted")
     ap.add_argument("--set", action="append", default=[], help="extra config override key=value (repeatable)")
     ap.add_argument("--work", default=str(Path(tempfile.gettempdir()) / "crossllm-bench"),
                     help="where the random-weight t5-small model is written (reused)")
@@ -108,12 +110,12 @@ def main(argv: list[str] | None = None) -> dict:
     if args.threads:
         torch.set_num_threads(args.threads)
     dataset, source = load_data()
-    rate = matmul_rate()
+    rate = matmul_rate(device=args.device)
     print(f"data: {source}; fp32 matmul rate {rate / 1e9:.1f} GFLOP/s; {machine()}")
     results = []
     for name, path in model_dirs(args.models.split(","), dataset, Path(args.work)).items():
         results.append(bench_model(name, path, dataset, source, args, rate))
-    readings = [rate, matmul_rate()]
+    readings = [rate, matmul_rate(device=args.device)]
     rate = max(readings)
     print(f"fp32 matmul rate after the steps {readings[1] / 1e9:.1f} GFLOP/s; the floors use {rate / 1e9:.1f}")
     for m in results:

@@ -65,6 +65,10 @@ def train(
     trainer = Trainer(cfg, progress=not quiet)
     if config is None and not trainer.model.is_encoder_decoder:
         typer.echo(DEFAULTS_ON_DECODER_ONLY)
+    acc = trainer.accelerator
+    if acc.distributed_type.value != "NO":  # what accelerate launch's config turned into
+        typer.echo(f"accelerate: {acc.distributed_type.value}, {acc.num_processes} process(es), "
+                   f"mixed precision {acc.mixed_precision}")
     result = trainer.fit(resume=resume)
     typer.echo(f"trained {result.step} steps ({result.epoch:.2f} epochs) in {result.wall_time:.1f} s; "
                f"checkpoint: {result.final_checkpoint}")

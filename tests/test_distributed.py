@@ -92,9 +92,10 @@ def _env() -> dict:
     return {**os.environ, "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1", "TOKENIZERS_PARALLELISM": "false"}
 
 
-def _run(cmd: list[str], cwd: Path) -> None:
+def _run(cmd: list[str], cwd: Path) -> str:
     r = subprocess.run(cmd, cwd=cwd, env=_env(), capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-4000:]
+    return r.stdout
 
 
 @pytest.mark.slow
@@ -195,7 +196,8 @@ def test_gradient_checkpointing_recomputes_upper_blocks_with_identical_results(f
         assert torch.equal(w0[k], w1[k]), k
 
 
-@pytest.mark.parametrize("name, kind", [("ddp", "MULTI_GPU"), ("fsdp", "FSDP"), ("deepspeed-zero3", "DEEPSPEED")])
+@pytest.mark.parametrize("name, kind", [("ddp", "MULTI_GPU"), ("fsdp", "FSDP"), ("deepspeed-zero2", "DEEPSPEED"),
+                                        ("deepspeed-zero3", "DEEPSPEED")])
 def test_accelerate_config_examples_parse(name, kind):
     """The examples are valid accelerate configs (they cannot run here: no GPU)."""
     from accelerate.commands.config.config_args import ClusterConfig
@@ -216,9 +218,11 @@ def test_ddp_trains_lora_when_a_signal_leaves_the_upper_stack_unused(tiny_dir, t
         "model": {"llm": str(tiny_dir("t5")), "method": "cmt-lora", "action": {"hidden": 16}, "cmt": {"ff": 32}},
         "data": {"source": "synthetic"}, "task": {"signals": {"translate": 0.5, "describe": 0.5}},
         "train": {"max_steps": 4, "batch_size": 4, "device": "cpu", "seed": 1}}))
-    _run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
-          "--master_port", str(_free_port()), "-m", "crossllm", "train", "-c", str(config), "--quiet",
-          "--out", str(tmp_path / "run")], tmp_path)
+    stdout = _run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
+                   "--master_port", str(_free_port()), "-m", "crossllm", "train", "-c", str(config), "--quiet",
+                   "--out", str(tmp_path / "run")], tmp_path)
+    # each rank says what the launch became (the GPU row's smoke runs read this line)
+    assert stdout.count("accelerate: MULTI_CPU, 2 process(es), mixed precision no") == 2, stdout
     signals = [json.loads(x)["signal"] for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()
                if "signal" in json.loads(x)]
     # DDP fails in the step after one with unused parameters: a translate step must not be last
