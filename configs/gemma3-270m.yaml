@@ -24,6 +24,8 @@ data:
   vision_gain: 6.0
 task:
   name: nico
+  # the SmolLM2 config's mix before 2026-12-22, with which these figures were measured; its newer
+  # mix (more repeat language, 3 % translate) has not been run on Gemma
   signals: {translate: 0.05, describe: 0.6, execute: 0.15, repeat_action: 0.15, repeat_language: 0.05}
   describe_action: trajectory  # describe steps also train the action decoder on the whole trajectory
 train:

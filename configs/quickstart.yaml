@@ -8,7 +8,7 @@ model:
 data: {source: auto, vision_scaling: standard, vision_gain: 6.0}
 task:
   name: nico
-  signals: {translate: 0.05, describe: 0.6, execute: 0.15, repeat_action: 0.15, repeat_language: 0.05}
+  signals: {translate: 0.03, describe: 0.6, execute: 0.12, repeat_action: 0.15, repeat_language: 0.10}
   describe_action: trajectory
 train:
   max_steps: 150

@@ -20,9 +20,11 @@ data:
   vision_gain: 6.0
 task:
   name: nico
-  # describe is the only signal that needs the colour, so it gets most steps; translate is
-  # kept only for the dropout-robustness of the null baseline
-  signals: {translate: 0.05, describe: 0.6, execute: 0.15, repeat_action: 0.15, repeat_language: 0.05}
+  # describe is the only signal that needs the colour, so it gets most steps. Translate's text
+  # needs no steps (the null baseline keeps it exact); its 3 % teach the action decoder to hold
+  # the rest pose (at 0 % it drifts, NRMSE 6-9 %). Repeat language at 5 % failed on some seeds
+  # (24.2 % exact on one); at 10 % 99.7-100 % (docs/recipe.md, "What translate's steps are for")
+  signals: {translate: 0.03, describe: 0.6, execute: 0.12, repeat_action: 0.15, repeat_language: 0.10}
   # describe steps also train the action decoder on the whole trajectory (repeat action's
   # target): 90 % of steps instead of 30 % teach it a trajectory (execute perfect 30.6 -> 55.3 %, seed 0)
   describe_action: trajectory
