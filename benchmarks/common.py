@@ -86,12 +86,9 @@ def model_dirs(names: list[str], dataset, work: Path) -> dict[str, str]:
     for name in names:
         if name == "t5-small":
             out[name] = str(t5_small_dir(dataset, work / "t5-small-arch"))
-        elif name == "tiny-t5":
-            d = work / "tiny-t5"
-            out[name] = str(d if (d / "config.json").is_file() else build_tiny_llm("t5", d))
-        elif name == "tiny-llama":
-            d = work / "tiny-llama"
-            out[name] = str(d if (d / "config.json").is_file() else build_tiny_llm("llama", d))
+        elif name in ("tiny-t5", "tiny-llama"):  # crossllm.testing's tiny models, written once
+            d = work / name
+            out[name] = str(d if (d / "config.json").is_file() else build_tiny_llm(name.removeprefix("tiny-"), d))
         elif name == "smollm2":
             out[name] = "smollm2-135m-instruct"
         else:

@@ -79,53 +79,48 @@ def time_epochs(path: str, dataset, source: str, device: str, precision: str, co
 def run_script(name: str, argv: list[str], out: Path, timeout: int) -> dict:
     json_path = out / f"{name}.json"
     cmd = [sys.executable, str(ROOT / "benchmarks" / f"{name}.py"), *argv, "--json", str(json_path)]
-    res = _run(cmd, timeout)
-    del res["stdout"]
+    res, _ = _run(cmd, timeout)
     if res["returncode"] == 0:
         res["result"] = json.loads(json_path.read_text())
     return res
 
 
-def smoke(config: str, llm: str, out: Path, device: str, steps: int, timeout: int) -> dict:
+def smoke(config: str, wanted: str, llm: str, out: Path, device: str, steps: int, timeout: int) -> dict:
     """``accelerate launch`` of the quickstart with a shipped accelerate config, one process.
     Passed: exit 0, every step logged with a finite loss, a final checkpoint that loads, and (on
-    a GPU) the run under the config's distributed type, as ``crossllm train`` reports it. On a
+    a GPU) the run under the config's distributed type ``wanted``, as ``crossllm train`` reports it. On a
     CPU accelerate's ``--cpu`` runs it undistributed: a dry run of this code, not of the wrapping."""
     from crossllm import CrossModel
 
     run_dir = out / f"smoke-{Path(config).stem}"
     cmd = [sys.executable, "-m", "accelerate.commands.launch", "--config_file", config, "--num_processes", "1",
            *(["--cpu"] if device == "cpu" else []), "-m", "crossllm", "train", "--config", "quickstart",
-           "--llm", llm, "--split", "2", "--data", "synthetic", "--max-steps", str(steps), "--batch-size", "4", "--out", str(run_dir),
-           "--quiet", "--no-show", "--set", "model.action.hidden=32", "--set", "model.cmt.ff=64",
+           "--llm", llm, "--split", "2", "--data", "synthetic", "--max-steps", str(steps), "--batch-size", "4",
+           "--out", str(run_dir), "--quiet", "--no-show", "--set", "model.action.hidden=32", "--set", "model.cmt.ff=64",
            "--set", f"train.device={device}", "--set", "train.cache_lower=false"]
-    res = _run(cmd, timeout)
+    res, stdout = _run(cmd, timeout)
+    res["passed"] = False
     if res["returncode"] == 0:
         logged = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()]
         losses = [r["loss"] for r in logged if "loss" in r]
         CrossModel.from_pretrained(str(run_dir / "final"))  # raises if the checkpoint does not load
-        ran = [line.split(",")[0].split(": ")[1] for line in res.pop("stdout").splitlines()
-               if line.startswith("accelerate: ")]
-        wanted = "FSDP" if "fsdp" in Path(config).name else "DEEPSPEED"
-        res.update(steps_logged=len(losses), losses_finite=all(math.isfinite(v) for v in losses),
-                   distributed_type=ran[0] if ran else "NO",
-                   passed=len(losses) == steps and all(math.isfinite(v) for v in losses)
-                   and (device == "cpu" or ran == [wanted]))
-    else:
-        res["passed"] = False
-        del res["stdout"]
+        ran = [line.split(",")[0].split(": ")[1] for line in stdout.splitlines() if line.startswith("accelerate: ")]
+        finite = all(math.isfinite(v) for v in losses)
+        res.update(steps_logged=len(losses), losses_finite=finite, distributed_type=ran[0] if ran else "NO",
+                   passed=len(losses) == steps and finite and (device == "cpu" or ran == [wanted]))
     return res
 
 
-def _run(cmd: list[str], timeout: int) -> dict:
+def _run(cmd: list[str], timeout: int) -> tuple[dict, str]:
+    """The command's record (exit code, seconds, output tail) and its whole stdout."""
     t0 = time.perf_counter()
     try:
         p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
         code, stdout, tail = p.returncode, p.stdout, (p.stdout + p.stderr)[-3000:]
     except subprocess.TimeoutExpired as e:
         code, stdout, tail = "timeout", "", str(e)[-3000:]
-    return {"command": " ".join(cmd), "returncode": code, "seconds": time.perf_counter() - t0, "output_tail": tail,
-            "stdout": stdout}
+    return {"command": " ".join(cmd), "returncode": code, "seconds": time.perf_counter() - t0,
+            "output_tail": tail}, stdout
 
 
 def guarded(fn, *a, **kw) -> dict:
@@ -185,10 +180,10 @@ def main(argv: list[str] | None = None) -> dict:
         for name in ("train_throughput", "eval_throughput"):
             print(name, "returncode", report[name].get("returncode"), report[name].get("error", ""), flush=True)
     tiny = model_dirs(["tiny-llama"], dataset, Path(args.work))["tiny-llama"] if parts & {"fsdp", "deepspeed"} else None
-    for part, config in (("fsdp", "fsdp.yaml"), ("deepspeed", "deepspeed-zero2.yaml")):
+    for part, config, wanted in (("fsdp", "fsdp.yaml", "FSDP"), ("deepspeed", "deepspeed-zero2.yaml", "DEEPSPEED")):
         if part in parts:
-            report[part] = guarded(smoke, str(ROOT / "configs" / "accelerate" / config), tiny, out, args.device,
-                                   3 if args.quick else 6, 600)
+            report[part] = guarded(smoke, str(ROOT / "configs" / "accelerate" / config), wanted, tiny, out,
+                                   args.device, 3 if args.quick else 6, 600)
             print(part, "passed", report[part].get("passed"), report[part].get("error", ""), flush=True)
     write_json(out / "gpu_row.json", report)
     return report
