@@ -2,7 +2,7 @@
 # #13's before/after at equal work, on one machine, one job at a time: the code when #13's work
 # began (88678dc, checked out in a git worktree and put first on PYTHONPATH) against the current
 # code, both on 88678dc's SmolLM2 config (the recipe the issue timed) and on the t5-small
-# benchmark; then the current shipped config. Outputs go to OUT (default /tmp/before-after).
+# benchmark; then the current shipped config, and its describe step with and without the trajectory target. Outputs go to OUT (default /tmp/before-after).
 #   bash benchmarks/results/equal-work-2026-12-23/before_after.sh
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
@@ -32,3 +32,7 @@ old_py benchmarks/train_throughput.py --models t5-small --steps 5 --work "$out/b
 CROSSLLM_CACHE=$out/cache-ship "$py" -m crossllm train --config configs/smollm2-135m.yaml --out "$out/ship-seed0"
 CROSSLLM_CACHE=$out/cache-ship "$py" -m crossllm eval --checkpoint "$out/ship-seed0/final" --split test --robustness --out "$out/ship-seed0/eval"
 "$py" benchmarks/step_times.py "$out/ship-seed0" --json "$out/step-times-ship-seed0.json"
+
+# what describe's trajectory target (the shipped recipe's one addition to describe steps) costs
+"$py" benchmarks/step_ab.py --config configs/smollm2-135m.yaml --a task.describe_action=hold --signal describe --steps 8 \
+  --json "$out/describe-hold-vs-trajectory.json"
