@@ -20,24 +20,43 @@ class ActionBatch:
     """A padded batch of action inputs for one mode signal.
 
     ``features``: (B, T, V+J) the encoder input, vision then joints per step (PTAE's order).
-    ``lengths``: (B,) valid steps. ``decoder_vision``: (B, T, V) the vision fed to the decoder
-    at each step (PTAE feeds vision and predicts joints). ``first_joints``: (B, J) the joints
-    the decoder starts from.
+    ``lengths``: (B,) valid steps. ``decoder_vision``: (B, S, V) the vision fed to the decoder
+    at each of the S output steps (PTAE feeds vision and predicts joints; the scene protocol
+    feeds the first frame at every step). ``first_joints``: (B, J) the joints the decoder
+    starts from. ``output_lengths``: (B,) valid output steps, the first frame included (the
+    scene protocol: the horizon); None: ``lengths``, the output as long as the input.
     """
 
     features: Tensor
     lengths: Tensor
     decoder_vision: Tensor
     first_joints: Tensor
+    output_lengths: Tensor | None = None
 
     @property
     def mask(self) -> Tensor:
         steps = torch.arange(self.features.shape[1], device=self.features.device)
         return steps[None, :] < self.lengths[:, None]
 
+    @property
+    def out_lengths(self) -> Tensor:
+        return self.lengths if self.output_lengths is None else self.output_lengths
+
+    @property
+    def output_mask(self) -> Tensor:
+        """(B, S): the valid output steps (step 0 is the given first frame)."""
+        steps = torch.arange(self.decoder_vision.shape[1], device=self.decoder_vision.device)
+        return steps[None, :] < self.out_lengths[:, None].to(steps.device)
+
+    @property
+    def output_steps(self) -> int:
+        """Steps the decoder predicts (after the given first frame)."""
+        return int(self.decoder_vision.shape[1]) - 1
+
     def to(self, device) -> "ActionBatch":
-        return ActionBatch(*(t.to(device) for t in (self.features, self.lengths, self.decoder_vision,
-                                                    self.first_joints)))
+        return ActionBatch(*(None if t is None else t.to(device)
+                             for t in (self.features, self.lengths, self.decoder_vision, self.first_joints,
+                                       self.output_lengths)))
 
     def __len__(self) -> int:
         return self.features.shape[0]
@@ -45,9 +64,9 @@ class ActionBatch:
     def take(self, rows) -> "ActionBatch":
         """Rows ``rows`` (in that order), cut to the longest of them (the decoder runs that many steps)."""
         idx = torch.as_tensor(list(rows), dtype=torch.long, device=self.lengths.device)
-        n = int(self.lengths[idx].max())
-        return ActionBatch(self.features[idx, :n], self.lengths[idx], self.decoder_vision[idx, :n],
-                           self.first_joints[idx])
+        n, m = int(self.lengths[idx].max()), int(self.out_lengths[idx].max())
+        return ActionBatch(self.features[idx, :n], self.lengths[idx], self.decoder_vision[idx, :m],
+                           self.first_joints[idx], None if self.output_lengths is None else self.output_lengths[idx])
 
 
 # Sequences are encoded in groups of similar length (lengths rounded up to a multiple of

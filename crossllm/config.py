@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
@@ -69,6 +70,11 @@ SIGNAL_PRESETS = {
 
 
 DESCRIBE_ACTIONS = ("hold", "trajectory")
+# "scene": execute sees what a robot has when it is told what to do, the command and the
+# first frame; every trajectory is model.action.horizon steps, the action decoder reads the
+# first frame's vision at each step. "recorded": PTAE / CrossT5, the decoder reads the
+# recorded vision of the demonstration it must produce (the paper's execute figures).
+PROTOCOLS = ("scene", "recorded")
 
 
 @dataclass
@@ -86,12 +92,15 @@ class TaskConfig:
     # trains the decoder on whole trajectories, which are otherwise only execute's and repeat
     # action's steps (docs/recipe.md, "Execute precision")
     describe_action: str = "hold"
+    protocol: str = "scene"  # PROTOCOLS
 
     def probabilities(self) -> dict[str, float]:
         probs = dict(self.signals) if self.signals is not None else dict(SIGNAL_PRESETS[self.preset])
         return {k: float(v) for k, v in probs.items() if float(v) > 0}
 
     def validate(self) -> None:
+        _check(self.protocol in PROTOCOLS,
+               f"task.protocol must be one of {', '.join(PROTOCOLS)}, got {self.protocol!r}")
         _check(self.describe_action in DESCRIBE_ACTIONS,
                f"task.describe_action must be one of {', '.join(DESCRIBE_ACTIONS)}, got {self.describe_action!r}")
         _check(self.preset in SIGNAL_PRESETS,
@@ -213,4 +222,11 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
             raise ConfigError(f"config file {str(p)!r}: expected a mapping of sections "
                               f"({', '.join(f.name for f in dataclasses.fields(RunConfig))}), got {type(data).__name__}")
     data = apply_overrides(data, overrides or [])
-    return from_dict(RunConfig, data).validate()
+    cfg = from_dict(RunConfig, data).validate()
+    # one run config may serve several methods (--set model.method=... picks one): another
+    # method's keys are checked and dropped; they do nothing in this run, so say whose they are
+    for path, owners in ModelConfig.foreign_keys(data.get("model") or {}).items():
+        methods = f"method{'s' * (len(owners) > 1)} {', '.join(owners)}"
+        warnings.warn(f"{path} is read by {methods}, not by model.method={cfg.model.method}: checked, then ignored",
+                      stacklevel=2)
+    return cfg

@@ -25,6 +25,7 @@ from .checkpoint import save_checkpoint
 from .loading import ResolvedLLM
 from .lower_memo import LowerMemo
 from .method_registry import spec_of_model
+from .scene import execute_prompt, observation_batch
 from .schema import ModelConfig
 from .text import TextBatch, encode
 
@@ -248,10 +249,26 @@ class CrossModel(nn.Module):
         self.train(was_training)
         traj = torch.cat([action.first_joints[:, None], out.joints], dim=1).float().cpu().numpy()
         result = []
-        for row, n in zip(traj, action.lengths.tolist()):
+        for row, n in zip(traj, action.out_lengths.tolist()):
             row = row[:n]
             result.append(self.normalizers.joints.inverse(row) if denormalize else row)
         return result
+
+    @torch.no_grad()
+    def execute(self, commands: Sequence[str], observations: Sequence[Any]) -> list[np.ndarray]:
+        """Carry out ``commands`` in the scenes ``observations``: one (horizon, J) joint
+        trajectory in degrees per command, starting at the observed joints.
+
+        ``observations``: per command, the robot's current frame only, ``(joints_deg (J,),
+        vision (V,))`` or a mapping with ``joints``/``vision`` (lerobot's ``observation.state``/
+        ``observation.environment_state`` too). Nothing recorded later is read: this is the
+        scene protocol (``crossllm/scene.py``), what a robot has when it is told what to do.
+        ``commands``: "push red" or "execute: push red"."""
+        commands = [commands] if isinstance(commands, str) else list(commands)
+        if len(commands) != len(observations):
+            raise ValueError(f"{len(commands)} commands but {len(observations)} observations: give one scene each")
+        action = observation_batch(observations, self.normalizers, self.config.action)
+        return self.act([execute_prompt(c) for c in commands], actions=action)
 
     # ------------------------------------------------------------------ method hooks
     def adapter_disabled(self) -> ContextManager[None]:

@@ -38,6 +38,13 @@ class ActionConfig:
     max_steps: int = 85
     rest_pose: list[float] = field(default_factory=lambda: list(NICO_REST_POSE))
     rest_steps: int = 50  # length of the "at rest" action input used when no action is given
+    # the scene protocol's trajectory length, first frame included (after the motion the arm
+    # holds its final pose); None: the training data's longest action, set when training starts
+    # (85 for CLANT), else max_steps
+    horizon: Optional[int] = None
+
+    def output_horizon(self) -> int:
+        return self.max_steps if self.horizon is None else self.horizon
 
     def validate(self) -> None:
         check(self.vision_dim >= 0 and self.joint_dim >= 1, "action.vision_dim >= 0 and action.joint_dim >= 1")
@@ -46,6 +53,8 @@ class ActionConfig:
         check(len(self.rest_pose) == self.joint_dim,
                f"action.rest_pose has {len(self.rest_pose)} values, action.joint_dim is {self.joint_dim}")
         check(2 <= self.rest_steps <= self.max_steps, "action.rest_steps must be in [2, action.max_steps]")
+        check(self.horizon is None or (isinstance(self.horizon, int) and 2 <= self.horizon <= self.max_steps),
+              f"action.horizon must be null or in [2, action.max_steps={self.max_steps}], got {self.horizon!r}")
 
 
 @dataclass
@@ -73,44 +82,64 @@ class ModelConfig:
     def resolve(cls, data: dict[str, Any], where: str) -> tuple[type, dict[str, Any]]:
         """The config class ``data["method"]`` names, and ``data`` without what belongs to other
         methods only: a comparison's shared run config, and checkpoints written before each method
-        had its own config, carry every method's sections (checked against their owner, then dropped)."""
-        where = where or "model"
+        had its own config, carry every method's sections (checked against their owner, then dropped).
+        A key that no method has is kept, so that from_dict rejects it with the valid keys."""
+        target = cls._method_class(data, where)
+        return target, _without_foreign(target, data, where or "model")[0]
+
+    @classmethod
+    def foreign_keys(cls, data: dict[str, Any], where: str = "model") -> dict[str, list[str]]:
+        """``{path: the methods that read it}`` for each key of ``data`` that :meth:`resolve` drops."""
+        return _without_foreign(cls._method_class(data, where), data, where or "model")[1]
+
+    @classmethod
+    def _method_class(cls, data: dict[str, Any], where: str) -> type:
         name = data.get("method", cls.__dataclass_fields__["method"].default)
         if not isinstance(name, str) or name not in METHODS:
-            raise ConfigError(f"{where}.method must be one of {', '.join(method_names())}, got {name!r}")
-        target = METHODS.get(name).config_cls
-        return target, _without_foreign(target, data, where)
+            raise ConfigError(f"{where or 'model'}.method must be one of {', '.join(method_names())}, got {name!r}")
+        return METHODS.get(name).config_cls
 
 
-def _without_foreign(target: type, data: dict[str, Any], where: str) -> dict[str, Any]:
-    """Drop the keys (and section keys) of ``data`` that only other methods' configs have."""
+def _without_foreign(target: type, data: dict[str, Any], where: str) -> tuple[dict[str, Any], dict[str, list[str]]]:
+    """``data`` without the keys (and section keys) that only other methods' configs have, and
+    ``{path: those methods}`` for what was dropped. A dropped key is type-checked against its
+    owner first, so a typo or a wrong type in it still fails."""
     own = typing.get_type_hints(target)
-    others = [typing.get_type_hints(s.config_cls) for s in specs() if s.config_cls is not target]
-    kept = {}
+    others = {s.name: typing.get_type_hints(s.config_cls) for s in specs() if s.config_cls is not target}
+    kept: dict[str, Any] = {}
+    dropped: dict[str, list[str]] = {}
     for key, value in data.items():
-        sections = [h[key] for h in [own, *others] if key in h]
+        path = f"{where}.{key}"
+        sections = [h[key] for h in [own, *others.values()] if key in h]
+        if not sections:  # no method has it (a typo): from_dict reports it with the valid keys
+            kept[key] = value
+            continue
         union = _section_fields(sections) if isinstance(value, dict) else None
         if union is not None:
             retired = {k for t in sections for k in getattr(t, "RETIRED_KEYS", ())}
             value = {k: v for k, v in value.items() if k not in retired}
-        if key not in own and sections:  # another method's: checked (a typo still fails), then dropped
+        if key not in own:  # another method's key or section
             if union is None:
-                _coerce(sections[0], value, f"{where}.{key}")
-                continue
-            unknown = sorted(set(value) - set(union), key=str)
-            if unknown:
-                raise ConfigError(f"{where}.{key}: unknown key(s) {unknown}; valid keys: {', '.join(union)}")
-            for sub, v in value.items():
-                _coerce(union[sub], v, f"{where}.{key}.{sub}")
+                _coerce(sections[0], value, path)
+            else:
+                unknown = sorted(set(value) - set(union), key=str)
+                if unknown:
+                    raise ConfigError(f"{path}: unknown key(s) {unknown}; valid keys: {', '.join(union)}")
+                for sub, v in value.items():
+                    _coerce(union[sub], v, f"{path}.{sub}")
+            dropped[path] = [name for name, hints in others.items() if key in hints]
             continue
-        if union is not None and dataclasses.is_dataclass(own.get(key)):
+        if union is not None and dataclasses.is_dataclass(own[key]):  # own section, maybe with others' keys
             mine = {f.name for f in dataclasses.fields(own[key])}
-            for sub in [k for k in value if k not in mine and k in union]:
-                _coerce(union[sub], value[sub], f"{where}.{key}.{sub}")
-            value = {k: v for k, v in value.items() if k in mine or k not in union}
-        if key in own:
-            kept[key] = value
-    return kept
+            theirs = [k for k in value if k not in mine and k in union]
+            for sub in theirs:
+                _coerce(union[sub], value[sub], f"{path}.{sub}")
+                dropped[f"{path}.{sub}"] = [name for name, hints in others.items() if key in hints
+                                            and dataclasses.is_dataclass(hints[key])
+                                            and sub in {f.name for f in dataclasses.fields(hints[key])}]
+            value = {k: v for k, v in value.items() if k not in theirs}
+        kept[key] = value
+    return kept, dropped
 
 
 def _section_fields(sections: list) -> dict[str, Any] | None:

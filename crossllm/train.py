@@ -67,6 +67,9 @@ def build(cfg: RunConfig, dataset=None, model=None):
                                                           cfg.data.vision_gain), cfg.data.normalization)
         model = build_model(dataclasses.replace(cfg.model), normalizers=norms, seed=cfg.train.seed)
     _fit_language_length(cfg, model)
+    if model.config.action.horizon is None:  # the scene protocol's horizon: the longest action
+        longest = max(len(s.joints) for s in dataset.split("train"))
+        model.config.action.horizon = min(longest, model.config.action.max_steps)
     task = task_cls(cfg, dataset, model)
     return dataset, model, task
 

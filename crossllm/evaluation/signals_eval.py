@@ -134,7 +134,7 @@ def run_signal(model, task, signal: str, split: str, indices: list[int], batch_s
                 outputs[r] = t
         # trajectories in chunks of similar action length (the LSTMs step through the longest),
         # the same chunks for every prompt variant of the same samples (their encodings are reused)
-        by_steps = sorted(range(n), key=lambda r: -int(full.action.lengths[r]))
+        by_steps = sorted(range(n), key=lambda r: (-int(full.action.out_lengths[r]), -int(full.action.lengths[r])))
         for rows in chunks(by_steps, batch_size):
             batch_prompts = [prompts[r] for r in rows]
             for r, t in zip(rows, model.act(batch_prompts, actions=full.action.take(rows))):
@@ -142,7 +142,7 @@ def run_signal(model, task, signal: str, split: str, indices: list[int], batch_s
             bar.update(len(rows))
     run.predicted = predicted
     run.target = _degrees(model, full.action.first_joints.cpu().numpy(), full.action_target.cpu().numpy(),
-                          full.action.lengths.tolist())
+                          full.action.out_lengths.tolist())
     run.outputs = outputs if language else None
     return run
 

@@ -48,7 +48,7 @@ class SignalBatch:
 
     @property
     def action_mask(self) -> Tensor:
-        return self.action.mask[:, 1:]
+        return self.action.output_mask[:, 1:]
 
 
 class Task(ABC):

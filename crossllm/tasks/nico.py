@@ -52,7 +52,8 @@ class NicoTask(Task):
         if signal not in self.signals:
             raise ValueError(f"unknown signal {signal!r}; valid: {', '.join(self.signals)}")
         samples = [self.samples(split)[i] for i in indices]
-        action, target = signal_action(self.model, signal, samples, self.cfg.task.describe_action)
+        action, target = signal_action(self.model, signal, samples, self.cfg.task.describe_action,
+                                       self.cfg.task.protocol)
         if signal == "translate":
             prompts = [translate_prompt(self.model, self.cfg.task, s.sentence) for s in samples]
             decoder = self.cfg.train.loss == "decoder"

@@ -9,6 +9,7 @@ from torch import Tensor
 
 from ..action import ActionBatch
 from ..action_io import pad_sequences
+from ..scene import EXECUTE_PROMPT, held_to, scene_batch
 
 # The default translate prompt is a family fact: ``SplitAdapter.translate_prompt``.
 
@@ -19,7 +20,7 @@ CHAT_TRANSLATE_PROMPT = "Translate English to German: {sentence}"
 
 SIGNAL_PROMPTS = {
     "describe": "describe:",
-    "execute": "execute: {description}",
+    "execute": EXECUTE_PROMPT.replace("{command}", "{description}"),
     "repeat_action": "repeat action:",
     "repeat_language": "repeat language: {description}",
 }
@@ -71,10 +72,16 @@ def rest_action_for(model, samples) -> tuple[ActionBatch, Tensor]:
     return _batch(rest, zeros, zeros, [r[0] for r in rest], rest)
 
 
-def signal_action(model, signal: str, samples, describe_action: str = "hold") -> tuple[ActionBatch, Tensor]:
+def signal_action(model, signal: str, samples, describe_action: str = "hold",
+                  protocol: str = "recorded") -> tuple[ActionBatch, Tensor]:
     """The action input, the decoder's vision stream, its first joints and the joint target.
     ``describe_action`` (``task.describe_action``): describe's target, the final pose held
-    ("hold") or the whole trajectory, as repeat action's ("trajectory")."""
+    ("hold") or the whole trajectory, as repeat action's ("trajectory"). ``protocol``
+    (``task.protocol``): "recorded" (PTAE) or "scene" (:func:`scene_action`)."""
+    if signal not in ("translate", "describe", "execute", "repeat_action", "repeat_language"):
+        raise ValueError(f"unknown signal {signal!r}")
+    if protocol == "scene":
+        return scene_action(model, signal, samples, describe_action)
     joints, vision = _normalised(model, samples)
     if signal == "translate":
         return rest_action_for(model, samples)
@@ -89,3 +96,24 @@ def signal_action(model, signal: str, samples, describe_action: str = "hold") ->
     if signal == "repeat_language":  # sees the first step; target: initial joints held
         return _batch(first_j, first_v, first_v, [r[0] for r in joints], first_j)
     raise ValueError(f"unknown signal {signal!r}")
+
+
+def scene_action(model, signal: str, samples, describe_action: str = "hold") -> tuple[ActionBatch, Tensor]:
+    """The scene protocol (``crossllm/scene.py``): every decoder starts at the first frame and
+    reads that frame's vision (translate: none) for ``model.action.horizon`` steps; targets
+    are held at their last pose to the horizon. Execute's and repeat language's encoders see
+    the first frame alone; describe's and repeat action's the observed action, as before."""
+    joints, vision = _normalised(model, samples)
+    horizon = model.config.action.output_horizon()
+    first_j, first_v = [j[0] for j in joints], [v[0] for v in vision]
+    if signal in ("translate", "execute", "repeat_language"):
+        # translate: at rest, no scene (zero vision, as PTAE's): the decoder learns to hold still
+        seen = [np.zeros_like(v) for v in first_v] if signal == "translate" else first_v
+        action = scene_batch(first_j, seen, horizon)
+        target = joints if signal == "execute" else [j[:1] for j in joints]  # the others hold still
+        return action, torch.as_tensor(held_to(target, horizon))[:, 1:]
+    if signal == "describe" and describe_action == "hold":  # the final pose held, from the last frame
+        action = scene_batch([j[-1] for j in joints], [v[-1] for v in vision], horizon, joints, vision)
+        return action, torch.as_tensor(held_to([j[-1:] for j in joints], horizon))[:, 1:]
+    action = scene_batch(first_j, first_v, horizon, joints, vision)  # repeat action, describe's trajectory
+    return action, torch.as_tensor(held_to(joints, horizon))[:, 1:]

@@ -149,8 +149,8 @@ class CMTModel(CrossModel):
         pooled = (h * w).sum(1) / w.sum(1).clamp(min=1.0)
         traj = None
         if joints:
-            steps = int(action.features.shape[1]) - 1
-            traj = self.action_decoder(pooled, action.first_joints, action.decoder_vision, steps, action.lengths - 1)
+            traj = self.action_decoder(pooled, action.first_joints, action.decoder_vision, action.output_steps,
+                                       action.out_lengths - 1)
         out_logits = None
         if logits and self.is_encoder_decoder and text.labels is not None:
             # the decoder inputs HF would derive from the labels, without the loss HF would

@@ -147,7 +147,7 @@ class EarlyFusionModel(LoRAMixin, CrossModel):
         traj = None
         if joints:
             traj = self.action_decoder(pooled, action.first_joints, action.decoder_vision,
-                                       int(action.features.shape[1]) - 1, action.lengths - 1)
+                                       action.output_steps, action.out_lengths - 1)
         return CrossOutput(low, hidden, pooled, traj, out_logits)
 
     # ------------------------------------------------------------------ inference
