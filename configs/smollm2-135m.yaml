@@ -6,6 +6,10 @@
 model:
   llm: smollm2-135m-instruct
   split: 15
+  action:
+    # the scene protocol's decoder: the whole trajectory from the command and the first frame
+    # (PTAE's step-wise LSTM learns no motion from one frame in these steps: docs/recipe.md)
+    decoder: chunk
   cmt:
     # W·(x(action) − x(no action)): translate's at-rest input leaves the LLM exactly itself
     # (retention by construction), and no action-independent soft prompt can be learned
@@ -24,12 +28,12 @@ task:
   # needs no steps (the null baseline keeps it exact); its 3 % teach the action decoder to hold
   # the rest pose (at 0 % it drifts, NRMSE 6-9 %). Repeat language at 5 % failed on some seeds
   # (24.2 % exact on one); at 10 % 99.7-100 % (docs/recipe.md, "What translate's steps are for")
-  signals: {translate: 0.03, describe: 0.6, execute: 0.12, repeat_action: 0.15, repeat_language: 0.10}
+  signals: {translate: 0.03, describe: 0.4, execute: 0.37, repeat_action: 0.10, repeat_language: 0.10}
   # describe steps also train the action decoder on the whole trajectory (repeat action's
   # target): 90 % of steps instead of 30 % teach it a trajectory (execute perfect 30.6 -> 55.3 %, seed 0)
   describe_action: trajectory
 train:
-  max_steps: 600
+  max_steps: 900
   batch_size: 16
   lr: 3.0e-4
   # W learns 10x faster (it must reach |W·x| ~ |h| ~ 176 per token); the action decoder 10x

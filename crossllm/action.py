@@ -224,3 +224,13 @@ class ActionDecoder(nn.Module):
             joints = torch.tanh(self.out(x))
             outputs.append(F.pad(joints, (0, 0, 0, b - n)))
         return torch.stack(outputs, dim=1)
+
+
+def build_action_decoder(context_size: int, cfg) -> nn.Module:
+    """``cfg.decoder`` (``model.action.decoder``) of an ActionConfig: PTAE's step-wise LSTM
+    ("lstm") or the scene protocol's chunk decoder ("chunk", ``crossllm/chunk.py``)."""
+    if cfg.decoder == "chunk":
+        from .chunk import ChunkDecoder
+
+        return ChunkDecoder(context_size, cfg.vision_dim, cfg.joint_dim, cfg.output_horizon(), cfg.chunk_hidden)
+    return ActionDecoder(context_size, cfg.vision_dim, cfg.joint_dim, cfg.hidden, cfg.decoder_layers)

@@ -26,6 +26,9 @@ def check(ok: bool, message: str) -> None:
         raise ConfigError(message)
 
 
+ACTION_DECODERS = ("lstm", "chunk")
+
+
 @dataclass
 class ActionConfig:
     """PTAE's LSTM action encoder/decoder; NICO: 30 visual + 10 joint values per step."""
@@ -42,6 +45,11 @@ class ActionConfig:
     # holds its final pose); None: the training data's longest action, set when training starts
     # (85 for CLANT), else max_steps
     horizon: Optional[int] = None
+    # "lstm": PTAE's step-wise decoder, each step reading that step's vision (the recorded
+    # protocol); "chunk": the whole horizon at once from the command and the first frame
+    # (crossllm/chunk.py; the scene protocol's, docs/recipe.md)
+    decoder: str = "lstm"
+    chunk_hidden: int = 512
 
     def output_horizon(self) -> int:
         return self.max_steps if self.horizon is None else self.horizon
@@ -55,6 +63,9 @@ class ActionConfig:
         check(2 <= self.rest_steps <= self.max_steps, "action.rest_steps must be in [2, action.max_steps]")
         check(self.horizon is None or (isinstance(self.horizon, int) and 2 <= self.horizon <= self.max_steps),
               f"action.horizon must be null or in [2, action.max_steps={self.max_steps}], got {self.horizon!r}")
+        check(self.decoder in ACTION_DECODERS,
+              f"action.decoder must be one of {', '.join(ACTION_DECODERS)}, got {self.decoder!r}")
+        check(self.chunk_hidden >= 1, f"action.chunk_hidden must be >= 1, got {self.chunk_hidden}")
 
 
 @dataclass

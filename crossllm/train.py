@@ -62,14 +62,18 @@ def build(cfg: RunConfig, dataset=None, model=None):
                 warnings.warn("CLANT not found ($CROSSLLM_DATA, cache): using the synthetic data set", stacklevel=2)
                 source = "synthetic"
         dataset = load_dataset(source, split_scheme=cfg.data.split_scheme, seed=cfg.data.synthetic_seed)
+    # the scene protocol's horizon: the longest training action (before the model is built:
+    # the chunk decoder's output size is the horizon), so checkpoints carry it
+    longest = min(max(len(s.joints) for s in dataset.split("train")), cfg.model.action.max_steps)
     if model is None:
+        if cfg.model.action.horizon is None:
+            cfg.model.action.horizon = longest
         norms = Normalizers.from_fitted(fit_normalizers(dataset, cfg.data.normalization, cfg.data.vision_scaling,
                                                           cfg.data.vision_gain), cfg.data.normalization)
         model = build_model(dataclasses.replace(cfg.model), normalizers=norms, seed=cfg.train.seed)
+    elif model.config.action.horizon is None:  # a model built outside: its chunk decoder's, if any
+        model.config.action.horizon = getattr(model.action_decoder, "horizon", longest)
     _fit_language_length(cfg, model)
-    if model.config.action.horizon is None:  # the scene protocol's horizon: the longest action
-        longest = max(len(s.joints) for s in dataset.split("train"))
-        model.config.action.horizon = min(longest, model.config.action.max_steps)
     task = task_cls(cfg, dataset, model)
     return dataset, model, task
 

@@ -11,7 +11,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from ...action import ActionBatch, ActionDecoder, ActionEncoder
+from ...action import ActionBatch, ActionEncoder, build_action_decoder
 from ...cmt import ActionMemory, CrossmodalTransformer
 from ...modeling import CrossModel, CrossOutput, generate_in_chunks
 from ...text import IGNORE, TextBatch
@@ -84,7 +84,7 @@ class CMTModel(CrossModel):
         self.cmt = CrossmodalTransformer(self.adapter.hidden_size, self.action_encoder.output_size, c.width,
                                          c.layers, c.heads, c.ff, c.dropout, c.residual_init,
                                          self.adapter.query_norm if c.query_norm else None, c.activation)
-        self.action_decoder = ActionDecoder(self.cmt.width, a.vision_dim, a.joint_dim, a.hidden, a.decoder_layers)
+        self.action_decoder = build_action_decoder(self.cmt.width, a)
 
     def summary(self) -> str:
         return f"{super().summary()}, CMT width {self.cmt.width}"

@@ -20,7 +20,7 @@ from typing import Callable, Iterator, Sequence
 import torch
 from torch import Tensor, nn
 
-from ...action import ActionBatch, ActionDecoder, ActionEncoder
+from ...action import ActionBatch, ActionEncoder, build_action_decoder
 from ...adapters.budgets import hf_generate
 from ...modeling import CrossModel, CrossOutput, generate_in_chunks
 from ...text import TextBatch
@@ -75,7 +75,7 @@ class EarlyFusionModel(LoRAMixin, CrossModel):
                                   float(embedding.detach().float().std()))
         # raw LLM states (norm ~170 in SmolLM2) normalised, as the CMT's pooled output is
         self.pool_norm = nn.LayerNorm(h)
-        self.action_decoder = ActionDecoder(h, a.vision_dim, a.joint_dim, a.hidden, a.decoder_layers)
+        self.action_decoder = build_action_decoder(h, a)
         self._attach_lora(self.matching_modules())  # the whole LLM
 
     # ------------------------------------------------------------------ pieces

@@ -1,0 +1,48 @@
+"""The scene protocol's action decoder: the whole trajectory at once, from the command and the scene.
+
+PTAE's LSTM decoder (``crossllm/action.py``) draws a trajectory step by step, each step
+reading that step's vision: the recorded vision is its clock and shows the motion. From the
+first frame alone it has neither, and it learns the 12 CLANT motions slowly: given the very
+action code as its context (no language at all), 300 steps of batch 16 leave it at 0 %
+successful, where this decoder is at 100 % (docs/recipe.md, ``benchmarks/scene_decoder.py``).
+
+What the trajectory depends on is a conjunction: the command names a colour, the scene shows
+where that colour is. ``c ⊙ e`` makes that a product of first order (the colour at each
+position is nearly linear in the visual features, so "the named colour is at position p" is
+bilinear in command and scene); an MLP over ``[c, e]`` alone found it in none of the probe's
+runs. The output is a chunk of ``horizon - 1`` joint vectors, as ACT's and Diffusion
+Policy's action chunks, added to the first joints before the tanh (joints stay in [-1, 1]).
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+
+class ChunkDecoder(nn.Module):
+    """``forward(context, first_joints, vision, steps, lengths) -> (B, steps, J)``, the
+    interface of :class:`crossllm.action.ActionDecoder`; reads ``vision[:, 0]`` only."""
+
+    def __init__(self, context_size: int, vision_dim: int, joint_dim: int, horizon: int, hidden: int = 512,
+                 film: int = 256):
+        super().__init__()
+        self.horizon, self.joint_dim = horizon, joint_dim
+        self.command = nn.Linear(context_size, film)
+        # the scene through one hidden layer: the colour at each position is nearly linear in
+        # the visual features, but one layer more found the command's cube in fewer steps
+        self.scene = nn.Sequential(nn.Linear(vision_dim + joint_dim, film), nn.GELU(), nn.Linear(film, film))
+        self.hidden = nn.Linear(3 * film, hidden)
+        self.out = nn.Linear(hidden, (horizon - 1) * joint_dim)
+
+    def forward(self, context: Tensor, first_joints: Tensor, vision: Tensor, steps: int,
+                lengths: Tensor | None = None) -> Tensor:
+        if steps > self.horizon - 1:
+            raise ValueError(f"the chunk decoder predicts {self.horizon - 1} steps after the first "
+                             f"(action.horizon = {self.horizon}), {steps} were asked for")
+        c = self.command(context)
+        e = self.scene(torch.cat([vision[:, 0], first_joints], -1).to(c.dtype))
+        h = F.gelu(self.hidden(torch.cat([c, e, c * e], -1)))
+        delta = self.out(h).view(-1, self.horizon - 1, self.joint_dim)[:, :steps]
+        start = torch.atanh(first_joints.clamp(-0.999, 0.999)).to(delta.dtype)
+        return torch.tanh(start[:, None] + delta)
