@@ -4,11 +4,12 @@
 model:
   llm: smollm2-135m-instruct
   split: 15
+  action: {decoder: chunk}  # the scene protocol's decoder (docs/recipe.md)
   cmt: {null_baseline: true, residual_init: random}
 data: {source: auto, vision_scaling: standard, vision_gain: 6.0}
 task:
   name: nico
-  signals: {translate: 0.03, describe: 0.6, execute: 0.12, repeat_action: 0.15, repeat_language: 0.10}
+  signals: {translate: 0.03, describe: 0.4, execute: 0.37, repeat_action: 0.10, repeat_language: 0.10}
   describe_action: trajectory
 train:
   max_steps: 150

@@ -28,12 +28,13 @@ task:
   # needs no steps (the null baseline keeps it exact); its 3 % teach the action decoder to hold
   # the rest pose (at 0 % it drifts, NRMSE 6-9 %). Repeat language at 5 % failed on some seeds
   # (24.2 % exact on one); at 10 % 99.7-100 % (docs/recipe.md, "What translate's steps are for")
-  signals: {translate: 0.03, describe: 0.4, execute: 0.37, repeat_action: 0.10, repeat_language: 0.10}
+  signals: {translate: 0.03, describe: 0.3, execute: 0.5, repeat_action: 0.09, repeat_language: 0.08}
+  execute_text_share: 0.2  # the other execute steps train the joints only (no upper stack)
   # describe steps also train the action decoder on the whole trajectory (repeat action's
   # target): 90 % of steps instead of 30 % teach it a trajectory (execute perfect 30.6 -> 55.3 %, seed 0)
   describe_action: trajectory
 train:
-  max_steps: 900
+  max_steps: 1500
   batch_size: 16
   lr: 3.0e-4
   # W learns 10x faster (it must reach |W·x| ~ |h| ~ 176 per token); the action decoder 10x

@@ -11,7 +11,7 @@ __version__ = "0.1.0"
 
 _EXPORTS = {
     "CrossModel": "modeling", "CrossmodalTransformer": "cmt", "ActionEncoder": "action", "ActionDecoder": "action",
-    "ChunkDecoder": "chunk",
+    "ChunkDecoder": "chunk", "ScenePolicy": "policy",
     "ActionBatch": "action", "SplitAdapter": "adapters", "ADAPTERS": "adapters", "adapter_for": "adapters",
     "register_adapter": "adapters", "ModelConfig": "config", "CMTConfig": "config", "ActionConfig": "config",
     "RunConfig": "config", "load_config": "config", "register_method": "method_registry",

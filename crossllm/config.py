@@ -93,12 +93,18 @@ class TaskConfig:
     # action's steps (docs/recipe.md, "Execute precision")
     describe_action: str = "hold"
     protocol: str = "scene"  # PROTOCOLS
+    # share of execute's training steps that also train its empty text (EOS only, through the
+    # frozen upper stack); the others train the joints alone and skip the upper stack, several
+    # times cheaper. Execute from the scene needs many more steps than its text does (docs/recipe.md)
+    execute_text_share: float = 1.0
 
     def probabilities(self) -> dict[str, float]:
         probs = dict(self.signals) if self.signals is not None else dict(SIGNAL_PRESETS[self.preset])
         return {k: float(v) for k, v in probs.items() if float(v) > 0}
 
     def validate(self) -> None:
+        _check(0.0 <= self.execute_text_share <= 1.0,
+               f"task.execute_text_share must be in [0, 1], got {self.execute_text_share}")
         _check(self.protocol in PROTOCOLS,
                f"task.protocol must be one of {', '.join(PROTOCOLS)}, got {self.protocol!r}")
         _check(self.describe_action in DESCRIBE_ACTIONS,

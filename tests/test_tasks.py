@@ -18,7 +18,7 @@ def setup(clant_path, tiny_dir):
     ds = load_clant(clant_path)
     norms = Normalizers.from_fitted(fit_normalizers(ds, "train"), "train")
     model = CrossModel.from_pretrained(str(tiny_dir("t5")), normalizers=norms)
-    cfg = load_config(None, [f"model.llm={tiny_dir('t5')}"])
+    cfg = load_config(None, [f"model.llm={tiny_dir('t5')}", "task.protocol=recorded"])  # PTAE's inputs
     return ds, model, TASKS.get("nico")(cfg, ds, model), norms
 
 
@@ -73,7 +73,7 @@ def test_describe(setup):
 def test_describe_can_target_the_whole_trajectory(setup, tiny_dir):
     """task.describe_action=trajectory: the same language, the decoder as in repeat action."""
     ds, model, _, norms = setup
-    cfg = load_config(None, [f"model.llm={tiny_dir('t5')}", "task.describe_action=trajectory"])
+    cfg = load_config(None, [f"model.llm={tiny_dir('t5')}", "task.describe_action=trajectory", "task.protocol=recorded"])
     b = TASKS.get("nico")(cfg, ds, model).batch("describe", "train", IDX, torch.Generator().manual_seed(0))
     assert b.prompts == ["describe:"] * 3 and b.language_loss == "ce"
     _check_rows(b, lambda j, v: (j, v, v, j[0], j), norms, [ds.train[i] for i in IDX])

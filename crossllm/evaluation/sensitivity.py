@@ -31,7 +31,7 @@ import torch
 
 from crossllm.adapters.budgets import take_budgets
 from crossllm.evaluation.common import chunks
-from crossllm.evaluation.judge import expected_action
+from crossllm.evaluation.judge import SampleContext, expected_action
 from crossllm.evaluation.metrics import normalize_text
 from crossllm.evaluation.signals_eval import (length_order, reference_trajectories, stop_kwargs,
                                               task_batch)
@@ -90,16 +90,18 @@ def text_sensitivity(model, task, signal: str, split: str, indices: list[int], b
             "distinct_outputs": len({normalize_text(o) for o in outputs})}
 
 
-def command_partners(task, samples: Sequence, indices: Sequence[int]) -> tuple[list[int], list]:
+def command_partners(task, samples: Sequence, indices: Sequence[int], with_codes: bool = False) -> tuple:
     """(partner position per position, the trajectory the partner's command asks for in the
-    sample's scene, or None where there is no partner)."""
+    sample's scene, or None where there is no partner); ``with_codes``: and that action's
+    code (None where the data set has none)."""
 
     rows = [samples[i] for i in indices]
     n = len(rows)
     scene_aware = all(hasattr(s, a) for s in rows for a in ("verb", "colour", "arrangement", "action"))
     if not scene_aware:
         pos = partners_where(n, lambda p, q: str(getattr(rows[q], "action", q)) != str(getattr(rows[p], "action", p)))
-        return pos, [None if q == p else np.asarray(rows[q].joints, dtype=np.float64) for p, q in enumerate(pos)]
+        wanted = [None if q == p else np.asarray(rows[q].joints, dtype=np.float64) for p, q in enumerate(pos)]
+        return (pos, wanted, [None] * n) if with_codes else (pos, wanted)
     refs = reference_trajectories(task.dataset)
     keys = [task.sensitivity_key(s) for s in rows]
 
@@ -114,22 +116,28 @@ def command_partners(task, samples: Sequence, indices: Sequence[int]) -> tuple[l
         return code if code != rows[p].action and code in refs else None
 
     pos = partners_where(n, lambda p, q: commanded(p, q) is not None)
-    return pos, [None if q == p else refs[commanded(p, q)] for p, q in enumerate(pos)]
+    codes = [None if q == p else commanded(p, q) for p, q in enumerate(pos)]
+    wanted = [None if c is None else refs[c] for c in codes]
+    return (pos, wanted, codes) if with_codes else (pos, wanted)
 
 
 @torch.no_grad()
 def command_sensitivity(model, task, split: str, indices: list[int], batch_size: int,
                         value_range: tuple[float, float], batch_fn: Callable | None = None,
-                        predicted: list[np.ndarray] | None = None) -> dict:
+                        predicted: list[np.ndarray] | None = None, judge=None) -> dict:
     """execute with the partner's command: does the trajectory follow the new command?
 
+    Each sample keeps its own scene and gets a command that names another of its cubes (or
+    another verb). With a ``judge`` (the FK judge) it follows when the judge's nearest
+    reference is the action that command asks for in this scene; without one, when it is
+    nearer (RMSE) to that action's trajectory than to the sample's own.
     ``predicted``: the execute trajectories already computed with the samples' own commands
     (degrees, same order as ``indices``): then only the swapped pass runs."""
 
     batch_fn = batch_fn or task_batch
     samples = task.samples(split)
     n = len(indices)
-    pos, wanted = command_partners(task, samples, indices)
+    pos, wanted, codes = command_partners(task, samples, indices, with_codes=True)
     valid = [p for p in range(n) if pos[p] != p]
     span = float(value_range[1] - value_range[0])
     follows, change = [], []
@@ -144,6 +152,9 @@ def command_sensitivity(model, task, split: str, indices: list[int], batch_size:
             pred_own = ([predicted[r] for r in rows] if predicted is not None
                         else model.act([own_prompts[r] for r in rows], actions=action))
             for k, p in enumerate(rows):
+                if judge is not None and codes[p] is not None:
+                    follows.append(bool(judge.judge(pred_swap[k], SampleContext(codes[p])).action_ok))
+                    continue
                 own_t = np.asarray(samples[indices[p]].joints, dtype=np.float64)
                 m = min(len(pred_swap[k]), len(own_t), len(wanted[p]))
                 follows.append(_rmse(pred_swap[k][1:m], wanted[p][1:m]) < _rmse(pred_swap[k][1:m], own_t[1:m]))

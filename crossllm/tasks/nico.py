@@ -70,4 +70,7 @@ class NicoTask(Task):
             echo = self.model.adapter.echo_prompt
             return SignalBatch(signal, prompts, None, action, target, "mse_text", indices, targets,
                                [echo.format(text=t) for t in targets])
+        share = self.cfg.task.execute_text_share
+        if signal == "execute" and rng is not None and share < 1.0 and float(torch.rand((), generator=rng)) >= share:
+            return SignalBatch(signal, prompts, None, action, target, "none", indices, targets)  # joints only
         return SignalBatch(signal, prompts, targets, action, target, "ce", indices, targets)
