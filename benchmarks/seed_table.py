@@ -36,15 +36,22 @@ ROWS = [
      lambda m: f'{_get(m, "translate_retention", "test", "crossmodel_vs_reference", "bleu2", "corpus"):.1f} / '
                f'{_get(m, "translate_retention", "test", "unsplit_vs_reference", "bleu2", "corpus"):.1f}'),
     ("execute NRMSE (%)", lambda m: _get(m, "execute", "test", "action", "nrmse")),
+    ("execute action right, FK judge (%)", lambda m: 100 * _get(m, "execute", "test", "judge", "action_ok")),
     ("execute successful (%)", lambda m: 100 * _get(m, "execute", "test", "judge", "successful")),
     ("execute perfect (%)", lambda m: 100 * _get(m, "execute", "test", "judge", "perfect")),
     ("execute command following (%)", lambda m: 100 * (_get(m, "execute", "test", "sensitivity", "command_following") or 0)),
+    ("execute, recorded protocol: NRMSE (%)", lambda m: _get(m, "execute_recorded", "test", "action", "nrmse")),
+    ("execute, recorded protocol: successful (%)",
+     lambda m: 100 * _get(m, "execute_recorded", "test", "judge", "successful")),
     ("repeat action NRMSE (%)", lambda m: _get(m, "repeat_action", "test", "action", "nrmse")),
     ("repeat language, exact (%)", lambda m: 100 * _get(m, "repeat_language", "test", "language", "sentence_accuracy")),
     ("9 phrasings: successful, mean (%)", lambda m: 100 * float(np.mean(
         [p["successful"] for p in _get(m, "robustness", "test", "patterns").values()]))),
     ("9 phrasings: successful, worst (%)", lambda m: 100 * min(
         p["successful"] for p in _get(m, "robustness", "test", "patterns").values())),
+    ("9 phrasings: worst loss of success vs the canonical command (points)", lambda m: 100 * max(
+        _get(m, "robustness", "test", "baseline", "successful") - p["successful"]
+        for p in _get(m, "robustness", "test", "patterns").values())),
 ]
 
 

@@ -1,5 +1,6 @@
-# The full baseline comparison on SmolLM2-135M-Instruct (offline): every method trains
-# the smollm2-135m.yaml budget (600 steps of batch 16, about 9 epochs of CLANT) with its
+# The full baseline comparison on SmolLM2-135M-Instruct (offline), in the recorded protocol
+# (PTAE's inputs, where docs/baselines.md measured it): every method trains the SmolLM2
+# recipe's budget of before the scene protocol (600 steps of batch 16, about 9 epochs of CLANT) with its
 # recipe and the same seed, then is evaluated on 64 test samples per signal (evenly spaced)
 # with the 9 robustness patterns. Measured on 2 CPU cores (docs/baselines.md, 600 steps):
 # early fusion's median step is 1.7x the CMT's (2.74 s against 1.60 s); training took 2,342 s
@@ -17,6 +18,7 @@ run:
     name: nico
     signals: {translate: 0.05, describe: 0.6, execute: 0.15, repeat_action: 0.15, repeat_language: 0.05}
     describe_action: trajectory
+    protocol: recorded
   train: {max_steps: 600, batch_size: 16, lr: 3.0e-4, loss: mixed, eval_every: 2, save_every: 2,
           schedule: cosine, warmup_steps: 50, seed: 0,
           lr_scale: {action_decoder: 10.0, action_encoder: 2.0}}

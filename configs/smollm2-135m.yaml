@@ -10,11 +10,17 @@ model:
     # the scene protocol's decoder: the whole trajectory from the command and the first frame
     # (PTAE's step-wise LSTM learns no motion from one frame in these steps: docs/recipe.md)
     decoder: chunk
+    # it reads x(action) − x(no action) of the CMT, not x: every prompt of a signal shares most
+    # of x (execute: action right 76.7 % -> 99.2 % with the mix below, docs/recipe.md)
+    chunk_context: change
   cmt:
     # W·(x(action) − x(no action)): translate's at-rest input leaves the LLM exactly itself
     # (retention by construction), and no action-independent soft prompt can be learned
     null_baseline: true
     residual_init: random  # full-rank gradients into the CMT from step 1 (the baseline keeps rest exact)
+    # PTAE's 0.25 dropout buries execute's command: its noise in the pooled CMT output is 2.5x the
+    # spread between commands (docs/recipe.md), and the decoder learns one average trajectory
+    dropout: 0.0
 data:
   source: auto
   vision_scaling: standard  # z-scored vision: the cube colours live in small scene differences
@@ -28,21 +34,21 @@ task:
   # needs no steps (the null baseline keeps it exact); its 3 % teach the action decoder to hold
   # the rest pose (at 0 % it drifts, NRMSE 6-9 %). Repeat language at 5 % failed on some seeds
   # (24.2 % exact on one); at 10 % 99.7-100 % (docs/recipe.md, "What translate's steps are for")
-  signals: {translate: 0.03, describe: 0.3, execute: 0.5, repeat_action: 0.09, repeat_language: 0.08}
-  execute_text_share: 0.2  # the other execute steps train the joints only (no upper stack)
+  signals: {translate: 0.02, describe: 0.16, execute: 0.73, repeat_action: 0.05, repeat_language: 0.04}
+  execute_text_share: 0.1  # the other execute steps train the joints only (no upper stack, ~6x cheaper)
   # describe steps also train the action decoder on the whole trajectory (repeat action's
   # target): 90 % of steps instead of 30 % teach it a trajectory (execute perfect 30.6 -> 55.3 %, seed 0)
   describe_action: trajectory
 train:
-  max_steps: 1500
+  max_steps: 2500
   batch_size: 16
   lr: 3.0e-4
   # W learns 10x faster (it must reach |W·x| ~ |h| ~ 176 per token); the action decoder 10x
   # (execute: 3x gave 15.8 % perfect trajectories on seed 0, 10x 30.6 %); the action reader 2x (colour)
   lr_scale: {cmt.residual: 10.0, action_decoder: 10.0, action_encoder: 2.0, cmt.action_in: 2.0}
   loss: mixed
-  eval_every: 2
-  save_every: 2
+  eval_every: 0
+  save_every: 4
   schedule: cosine
   warmup_steps: 50
 out: runs/smollm2-135m

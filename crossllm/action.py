@@ -226,11 +226,13 @@ class ActionDecoder(nn.Module):
         return torch.stack(outputs, dim=1)
 
 
-def build_action_decoder(context_size: int, cfg) -> nn.Module:
+def build_action_decoder(context_size: int, cfg, command_size: int = 0) -> nn.Module:
     """``cfg.decoder`` (``model.action.decoder``) of an ActionConfig: PTAE's step-wise LSTM
-    ("lstm") or the scene protocol's chunk decoder ("chunk", ``crossllm/chunk.py``)."""
+    ("lstm") or the scene protocol's chunk decoder ("chunk", ``crossllm/chunk.py``), which
+    also reads a ``command_size`` state of the command where that is > 0."""
     if cfg.decoder == "chunk":
         from .chunk import ChunkDecoder
 
-        return ChunkDecoder(context_size, cfg.vision_dim, cfg.joint_dim, cfg.output_horizon(), cfg.chunk_hidden)
+        return ChunkDecoder(context_size, cfg.vision_dim, cfg.joint_dim, cfg.output_horizon(), cfg.chunk_hidden,
+                            command_size=command_size)
     return ActionDecoder(context_size, cfg.vision_dim, cfg.joint_dim, cfg.hidden, cfg.decoder_layers)

@@ -25,22 +25,40 @@ class ChunkDecoder(nn.Module):
     interface of :class:`crossllm.action.ActionDecoder`; reads ``vision[:, 0]`` only."""
 
     def __init__(self, context_size: int, vision_dim: int, joint_dim: int, horizon: int, hidden: int = 512,
-                 film: int = 256):
+                 film: int = 256, command_size: int = 0):
         super().__init__()
         self.horizon, self.joint_dim = horizon, joint_dim
         self.command = nn.Linear(context_size, film)
+        if command_size:  # the frozen LLM's state of the command, standardised (fit_command_statistics)
+            self.words = nn.Linear(command_size, film)
+            self.register_buffer("command_mean", torch.zeros(command_size))
+            self.register_buffer("command_std", torch.ones(command_size))
         # the scene through one hidden layer: the colour at each position is nearly linear in
         # the visual features, but one layer more found the command's cube in fewer steps
         self.scene = nn.Sequential(nn.Linear(vision_dim + joint_dim, film), nn.GELU(), nn.Linear(film, film))
         self.hidden = nn.Linear(3 * film, hidden)
         self.out = nn.Linear(hidden, (horizon - 1) * joint_dim)
 
+    @torch.no_grad()
+    def fit_command_statistics(self, features: Tensor) -> None:
+        """Per-feature mean and spread of the command states ``features`` (N, command_size) of
+        the training commands. The LLM is frozen, so they never go stale. Why: the commands'
+        states share most of their value (a probe: the spread between commands is a few
+        percent of it in many features), and Adam, whose steps are the same size for every
+        weight, then needs hundreds of steps more to read them (docs/recipe.md)."""
+        self.command_mean.copy_(features.mean(0))
+        self.command_std.copy_(features.std(0).clamp(min=1e-3 * float(features.std(0).max()) + 1e-8))
+
     def forward(self, context: Tensor, first_joints: Tensor, vision: Tensor, steps: int,
-                lengths: Tensor | None = None) -> Tensor:
+                lengths: Tensor | None = None, command: Tensor | None = None) -> Tensor:
         if steps > self.horizon - 1:
             raise ValueError(f"the chunk decoder predicts {self.horizon - 1} steps after the first "
                              f"(action.horizon = {self.horizon}), {steps} were asked for")
         c = self.command(context)
+        if hasattr(self, "words"):
+            if command is None:
+                raise ValueError("this chunk decoder reads the command's state: pass command=")
+            c = c + self.words(((command - self.command_mean) / self.command_std).to(c.dtype))
         e = self.scene(torch.cat([vision[:, 0], first_joints], -1).to(c.dtype))
         h = F.gelu(self.hidden(torch.cat([c, e, c * e], -1)))
         delta = self.out(h).view(-1, self.horizon - 1, self.joint_dim)[:, :steps]

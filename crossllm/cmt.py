@@ -158,9 +158,11 @@ class CrossmodalTransformer(nn.Module):
         return ActionMemory([k for k, _ in kv], [v for _, v in kv], mask)
 
     def forward(self, hidden: Tensor, positions: Tensor, memory: ActionMemory,
-                mask: Tensor | None = None) -> tuple[Tensor, Tensor]:
+                mask: Tensor | None = None, change: bool = False) -> tuple[Tensor, Tensor]:
         """``mask`` (B, L): the language positions to compute (None: all). Elsewhere the
-        output is ``hidden`` unchanged and h is zero; nothing downstream reads them."""
+        output is ``hidden`` unchanged and h is zero; nothing downstream reads them.
+        ``change`` (with a null baseline): h is x(action) − x(no action), what the action
+        changes, instead of x(action)."""
         memory = memory.expand(hidden.shape[0])
         tokens = Tokens(torch.ones(hidden.shape[:2], dtype=torch.bool, device=hidden.device) if mask is None
                         else mask.bool())
@@ -172,7 +174,9 @@ class CrossmodalTransformer(nn.Module):
         if memory.baseline is None:
             write = self.residual(x)
         else:  # only what the action changes reaches the LLM: W·x(a) − W·x(none), bias cancelled
-            write = F.linear(x - self._attend(q, memory.baseline, tokens), self.residual.weight)
+            x = x - self._attend(q, memory.baseline, tokens) if change else x
+            delta = x if change else x - self._attend(q, memory.baseline, tokens)
+            write = F.linear(delta, self.residual.weight)
         out = tokens.unpack(low + write.to(hidden.dtype), base=hidden)
         return out, tokens.unpack(x)
 

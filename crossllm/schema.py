@@ -50,6 +50,10 @@ class ActionConfig:
     # (crossllm/chunk.py; the scene protocol's, docs/recipe.md)
     decoder: str = "lstm"
     chunk_hidden: int = 512
+    # what of the CMT the action decoder reads, mean-pooled over the prompt: its "output" x, or
+    # (with cmt.null_baseline) the "change" x(action) − x(no action), which drops the part every
+    # prompt of a signal shares (docs/recipe.md)
+    chunk_context: str = "output"
 
     def output_horizon(self) -> int:
         return self.max_steps if self.horizon is None else self.horizon
@@ -66,6 +70,8 @@ class ActionConfig:
         check(self.decoder in ACTION_DECODERS,
               f"action.decoder must be one of {', '.join(ACTION_DECODERS)}, got {self.decoder!r}")
         check(self.chunk_hidden >= 1, f"action.chunk_hidden must be >= 1, got {self.chunk_hidden}")
+        check(self.chunk_context in ("output", "change"),
+              f"action.chunk_context must be output or change, got {self.chunk_context!r}")
 
 
 @dataclass

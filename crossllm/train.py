@@ -75,7 +75,17 @@ def build(cfg: RunConfig, dataset=None, model=None):
         model.config.action.horizon = getattr(model.action_decoder, "horizon", longest)
     _fit_language_length(cfg, model)
     task = task_cls(cfg, dataset, model)
+    if hasattr(model, "fit_command_statistics"):  # the chunk decoder's command input, standardised
+        model.fit_command_statistics(command_prompts(task))
     return dataset, model, task
+
+
+def command_prompts(task) -> list[str]:
+    """Every distinct training prompt of the task's command signals (execute), all variants."""
+    n = len(task.samples("train"))
+    prompts = {p for signal in task.command_sensitivity_signals for v in range(task.variant_count("train"))
+               for p in task.batch(signal, "train", list(range(n)), None, variant=v).prompts}
+    return sorted(prompts)
 
 
 def _fit_language_length(cfg: RunConfig, model) -> None:

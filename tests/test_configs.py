@@ -72,7 +72,7 @@ def test_smollm2_configs_use_the_offline_alias(name):
 
 @pytest.mark.parametrize("name, steps, batch, limit", [("compare", 600, 16, 64), ("compare-quick", 40, 8, 12)])
 def test_compare_configs_methods_and_budget(name, steps, batch, limit):
-    """compare.yaml: every method, the smollm2-135m.yaml budget (600 steps of batch 16), the
+    """compare.yaml: every method, the SmolLM2 budget of docs/baselines.md (600 steps of batch 16), the
     64 test samples per signal with robustness; compare-quick.yaml: 40 steps of batch 8, 12 samples."""
     from crossllm.compare import load_compare_config
 
@@ -86,10 +86,8 @@ def test_compare_configs_methods_and_budget(name, steps, batch, limit):
         assert run.model.method == method and run.out == f"x/{method}"
         assert (run.train.max_steps, run.train.batch_size, run.train.seed) == (steps, batch, 0)
         assert (run.model.llm, run.model.split) == ("smollm2-135m-instruct", 15)
-    if name == "compare":
-        own = load_config(CONFIGS_DIR / "smollm2-135m.yaml").train
-        assert (own.max_steps, own.batch_size) == (steps, batch), (
-            "compare.yaml says its methods train the smollm2-135m.yaml budget: change both (and the comment)")
+    if name == "compare":  # docs/baselines.md measured it in PTAE's protocol: it says so, and keeps it
+        assert all(run.task.protocol == "recorded" for run in runs.values())
 
 
 def test_mixed_precision_no_as_yaml_reads_it(tmp_path):

@@ -84,7 +84,28 @@ class CMTModel(CrossModel):
         self.cmt = CrossmodalTransformer(self.adapter.hidden_size, self.action_encoder.output_size, c.width,
                                          c.layers, c.heads, c.ff, c.dropout, c.residual_init,
                                          self.adapter.query_norm if c.query_norm else None, c.activation)
-        self.action_decoder = build_action_decoder(self.cmt.width, a)
+        # the chunk decoder also reads the frozen LLM's state of the command's last token:
+        # through the CMT alone the command barely moves its pooled output (docs/recipe.md)
+        self.action_decoder = build_action_decoder(self.cmt.width, a,
+                                                   self.adapter.hidden_size if a.decoder == "chunk" else 0)
+
+    def command_state(self, low: Tensor, prompt_mask: Tensor) -> Tensor:
+        """(B, hidden): the frozen states at the split of each prompt's last token (through
+        the CMT's query norm), what the chunk decoder reads of the command. Decoder-only: it
+        has read the whole prompt; encoder-decoder: the encoder's state of the prompt's end."""
+        steps = torch.arange(prompt_mask.shape[1], device=prompt_mask.device)
+        last = (prompt_mask.long() * (steps + 1)).argmax(1)  # left or right padding
+        state = low[torch.arange(low.shape[0], device=low.device), last]
+        return (state if self.cmt.query_norm is None else self.cmt.query_norm(state)).float()
+
+    @torch.no_grad()
+    def fit_command_statistics(self, prompts: Sequence[str]) -> None:
+        """Standardise the chunk decoder's command input on these (training) prompts."""
+        if not hasattr(self.action_decoder, "fit_command_statistics") or not prompts:
+            return
+        text = self.tokenize(list(prompts))
+        low = self.lower(text.input_ids, text.attention_mask)
+        self.action_decoder.fit_command_statistics(self.command_state(low, text.prompt_mask))
 
     def summary(self) -> str:
         return f"{super().summary()}, CMT width {self.cmt.width}"
@@ -144,13 +165,16 @@ class CMTModel(CrossModel):
         predict a label only (training's cross-entropy needs no more)."""
         low = self.lower(text.input_ids, text.attention_mask) if lower is None else lower
         memory = self.action_memory(action)
-        hidden, h = self.cmt(low, self.positions(text.attention_mask), memory, text.attention_mask)
+        change = joints and self.config.action.chunk_context == "change"
+        hidden, h = self.cmt(low, self.positions(text.attention_mask), memory, text.attention_mask, change=change)
         w = text.prompt_mask.unsqueeze(-1).to(h.dtype)
         pooled = (h * w).sum(1) / w.sum(1).clamp(min=1.0)
         traj = None
         if joints:
+            extra = {"command": self.command_state(low, text.prompt_mask)} \
+                if hasattr(self.action_decoder, "words") else {}
             traj = self.action_decoder(pooled, action.first_joints, action.decoder_vision, action.output_steps,
-                                       action.out_lengths - 1)
+                                       action.out_lengths - 1, **extra)
         out_logits = None
         if logits and self.is_encoder_decoder and text.labels is not None:
             # the decoder inputs HF would derive from the labels, without the loss HF would
