@@ -146,7 +146,7 @@ class _ScriptedModel:
         for prompt, frame in zip(prompts, actions.decoder_vision[:, 0]):
             s = self.samples[int(torch.cdist(frame[None], self.frames).argmin())]
             words = prompt.split(":", 1)[1].split()
-            code = expected_action(words[0], words[-1], s.arrangement) if self.follows else s.action
+            code = expected_action("-".join(words[:-1]), words[-1], s.arrangement) if self.follows else s.action
             out.append(held_to([self.refs[code]], 85)[0])
         return out
 
@@ -195,7 +195,10 @@ def test_the_readme_execute_example_runs_as_written(tiny_dir, tmp_path, monkeypa
     """The README's execute example, verbatim, on a tiny checkpoint where it expects one."""
     from crossllm.train import train
 
-    cfg = load_config("quickstart", [f"model.llm={tiny_dir('llama')}", "data.source=synthetic",
+    from pathlib import Path
+
+    quickstart = Path(__file__).resolve().parents[1] / "configs" / "quickstart.yaml"
+    cfg = load_config(quickstart, [f"model.llm={tiny_dir('llama')}", "model.split=2", "data.source=synthetic",
                                      "train.max_steps=2", "train.batch_size=4", "train.log_every=1",
                                      f"out={tmp_path / 'runs' / 'quickstart'}"])
     train(cfg, progress=False)
