@@ -12,6 +12,10 @@
 # (95.8-98.1), sensitivity 100 %, execute NRMSE 0.58 % (0.57-0.60), successful 99.9 % (99.7-100),
 # perfect 57.9 % (53.9-62.8) (the decoder at 3x and describe holding the final pose, the previous
 # config, seed 0: describe 96.9 %, NRMSE 0.99 %, perfect 11.1 %).
+# These figures are of the recorded protocol (PTAE's inputs: execute reads the recorded vision),
+# which this config therefore keeps (task.protocol: recorded). The scene protocol's recipe
+# (configs/smollm2-135m.yaml, 2026-12-23) has not been run on Gemma yet: CrossModel.execute
+# on a checkpoint of this config gets the scene's inputs its LSTM decoder was not trained for.
 model:
   llm: gemma3-270m
   split: 9
@@ -28,6 +32,7 @@ task:
   # mix (more repeat language, 3 % translate) has not been run on Gemma
   signals: {translate: 0.05, describe: 0.6, execute: 0.15, repeat_action: 0.15, repeat_language: 0.05}
   describe_action: trajectory  # describe steps also train the action decoder on the whole trajectory
+  protocol: recorded
 train:
   max_steps: 600
   batch_size: 16

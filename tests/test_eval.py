@@ -61,8 +61,12 @@ def test_eval_writes_every_file_with_the_documented_schema(evaluated):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     assert set(m["files"]) == set(pngs) | {"metrics.json", "report.md", "predictions.jsonl"}
     assert m["schema_version"] == 2
-    assert set(m) == {"schema_version", *SIGNALS, "translate_retention", "robustness", "parameters", "checkpoint",
-                      "data", "training", "evaluation", "checkpoints", "files"}
+    assert set(m) == {"schema_version", *SIGNALS, "execute_recorded", "translate_retention", "robustness",
+                      "parameters", "checkpoint", "data", "training", "evaluation", "checkpoints", "files"}
+    # the scene protocol's execute, and beside it the same model given the recorded inputs
+    for split in ("train", "test"):
+        rec, scene = m["execute_recorded"][split], m["execute"][split]
+        assert rec["n"] == scene["n"] == LIMIT and set(rec["judge"]) == set(scene["judge"])
     for signal in SIGNALS:
         for split in ("train", "test"):
             e = m[signal][split]
@@ -254,7 +258,7 @@ def test_command_following_of_a_perfect_and_of_a_command_blind_executor(fresh, m
         for r, (prompt, i) in enumerate(zip(prompts, scene_of(actions))):
             words = prompt.split(": ", 1)[1].split()
             code = expected_action("-".join(words[:-1]), words[-1], ds.test[i].arrangement)
-            out.append(refs[code][: int(actions.lengths[r])].astype(np.float64))
+            out.append(refs[code][: int(actions.out_lengths[r])].astype(np.float64))
         return out
 
     monkeypatch.setattr(model, "act", perfect)
@@ -263,7 +267,7 @@ def test_command_following_of_a_perfect_and_of_a_command_blind_executor(fresh, m
     assert sens["n"] >= 6 and sens["command_following"] == 1.0 and sens["trajectory_change"] > 1.0
 
     def blind(prompts, actions=None, **_):  # ignores the command
-        return [np.zeros((int(n), 10)) for n in actions.lengths]
+        return [np.zeros((int(n), 10)) for n in actions.out_lengths]
 
     monkeypatch.setattr(model, "act", blind)
     sens = evaluate(model, ds, split="test", signals=["execute"], progress=False)["execute"]["test"]["sensitivity"]
@@ -294,8 +298,9 @@ def test_evaluation_generates_only_what_it_scores(fresh, monkeypatch):
         assert {t for _, t in seen[signal]} == {2}, signal
     assert sum(n for n, _ in seen["describe"]) == 2 * 12  # own outputs + swapped actions
     assert sum(n for n, _ in seen["repeat_action"]) == 2 * 12
-    # execute with --robustness (9 patterns + baseline): only the signal's own 12 rows
-    assert sum(n for n, _ in seen["execute"]) == 12
+    # execute with --robustness (9 patterns + baseline): only the signal's own 12 rows, and the
+    # same 12 under the recorded protocol (report.md's side-by-side row)
+    assert sum(n for n, _ in seen["execute"]) == 2 * 12
 
 
 def test_robustness_patterns_reuse_the_action_encodings_with_equal_metrics(fresh, monkeypatch):
@@ -310,7 +315,11 @@ def test_robustness_patterns_reuse_the_action_encodings_with_equal_metrics(fresh
     calls = []
     real = model.action_encoder.forward
     monkeypatch.setattr(model.action_encoder, "forward", lambda *a, **k: calls.append(1) or real(*a, **k))
-    kw = dict(split="test", signals=["execute"], robustness=True, batch_size=5, progress=False)
+    from crossllm.config import RunConfig, TaskConfig
+
+    # the recorded protocol: no second, side-by-side execute pass beside the patterns' counts
+    kw = dict(split="test", signals=["execute"], robustness=True, batch_size=5, progress=False,
+              run_cfg=RunConfig(model=model.config, task=TaskConfig(protocol="recorded")))
     reused = evaluate(model, ds, **kw)
     encoded = len(calls)
     monkeypatch.setattr(cmt_model, "MEMO_BYTES", 1)  # every new batch evicts the one before

@@ -154,10 +154,10 @@ def command_sensitivity(model, task, split: str, indices: list[int], batch_size:
             for k, p in enumerate(rows):
                 if judge is not None and codes[p] is not None:
                     follows.append(bool(judge.judge(pred_swap[k], SampleContext(codes[p])).action_ok))
-                    continue
-                own_t = np.asarray(samples[indices[p]].joints, dtype=np.float64)
-                m = min(len(pred_swap[k]), len(own_t), len(wanted[p]))
-                follows.append(_rmse(pred_swap[k][1:m], wanted[p][1:m]) < _rmse(pred_swap[k][1:m], own_t[1:m]))
+                else:
+                    own_t = np.asarray(samples[indices[p]].joints, dtype=np.float64)
+                    m = min(len(pred_swap[k]), len(own_t), len(wanted[p]))
+                    follows.append(_rmse(pred_swap[k][1:m], wanted[p][1:m]) < _rmse(pred_swap[k][1:m], own_t[1:m]))
                 m = min(len(pred_own[k]), len(pred_swap[k]))
                 change.append(100.0 * _rmse(pred_own[k][1:m], pred_swap[k][1:m]) / span)
     return {"n": len(follows), "command_following": float(np.mean(follows)) if follows else None,
