@@ -28,6 +28,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -49,7 +50,7 @@ class _MLPChunk(nn.Module):
         return torch.tanh(torch.atanh(first_joints.clamp(-0.999, 0.999))[:, None] + delta[:, :steps])
 
 
-def run(dataset, decoder_name: str, context: str, steps: int, lr: float, seed: int) -> dict:
+def run(dataset, decoder_name: str, context: str, steps: int, lr: float, seed: int, slots: int = 0, pointer_weight: float = 0.1) -> dict:
     from crossllm.action import ActionDecoder
     from crossllm.chunk import ChunkDecoder
     from crossllm.data.normalize import fit_normalizers
@@ -78,7 +79,7 @@ def run(dataset, decoder_name: str, context: str, steps: int, lr: float, seed: i
         return c
 
     decoder = {"lstm": lambda: ActionDecoder(width, 30, 10), "mlp": lambda: _MLPChunk(width),
-               "chunk": lambda: ChunkDecoder(width, 30, 10, HORIZON)}[decoder_name]()
+               "chunk": lambda: ChunkDecoder(width, 30, 10, HORIZON, slots=slots)}[decoder_name]()
     opt = torch.optim.AdamW(decoder.parameters(), lr=lr, weight_decay=0.0)
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: min(1, (s + 1) / 50) * 0.5 * (1 + math.cos(math.pi * min(s, steps) / steps)))
@@ -87,9 +88,14 @@ def run(dataset, decoder_name: str, context: str, steps: int, lr: float, seed: i
     for _ in range(steps):
         batch = [train[i] for i in rng.choice(len(train), 16, replace=False)]
         action, target = signal_action(model, "execute", batch, protocol="scene")
-        pred = decoder(contexts(batch), action.first_joints, action.decoder_vision, action.output_steps,
-                       action.out_lengths - 1)
-        loss = masked_mse(pred, target, action.output_mask[:, 1:])
+        args = (contexts(batch), action.first_joints, action.decoder_vision, action.output_steps,
+                action.out_lengths - 1)
+        if slots:  # the pointer learns which cube position the demonstration moved
+            pred, pointer = decoder(*args, return_pointer=True)
+            where = torch.tensor([s.position_index for s in batch])
+            loss = masked_mse(pred, target, action.output_mask[:, 1:]) + pointer_weight * F.cross_entropy(pointer, where)
+        else:
+            loss = masked_mse(decoder(*args), target, action.output_mask[:, 1:])
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(decoder.parameters(), 1.0)
@@ -109,9 +115,9 @@ def run(dataset, decoder_name: str, context: str, steps: int, lr: float, seed: i
             traj = torch.cat([action.first_joints[:, None], pred], 1).numpy()
             verdicts += [judge.judge(norms["joints"].inverse(row), SampleContext(s.action)) for row, s in zip(traj, batch)]
     share = lambda k: float(np.mean([getattr(v, k) for v in verdicts]))  # noqa: E731
-    return {"decoder": decoder_name, "context": context, "steps": steps, "lr": lr, "seed": seed, "n": len(test),
+    return {"decoder": decoder_name, "slots": slots, "pointer_weight": pointer_weight if slots else None, "context": context, "steps": steps, "lr": lr, "seed": seed, "n": len(test),
             "action_ok": share("action_ok"), "successful": share("successful"), "perfect": share("perfect"),
-            "final_loss": float(loss), "train_s": round(train_s, 1)}
+            "final_loss": float(loss.detach()), "train_s": round(train_s, 1)}
 
 
 def main() -> None:
@@ -120,6 +126,8 @@ def main() -> None:
     ap.add_argument("--context", choices=("oracle", "command"), action="append", default=None)
     ap.add_argument("--steps", type=int, action="append", default=None)
     ap.add_argument("--lr", type=float, default=3e-3, help="the recipe's 3e-4 x its decoder lr_scale 10")
+    ap.add_argument("--slots", type=int, default=0, help="chunk decoder: point at one of this many scene slots (0: none)")
+    ap.add_argument("--pointer-weight", type=float, default=0.1, help="the pointer's cross-entropy weight (with --slots)")
     ap.add_argument("--seed", type=int, action="append", default=None)
     ap.add_argument("--json", default="benchmarks/results/scene_decoder.jsonl", help="append one JSON line per run")
     args = ap.parse_args()
@@ -128,7 +136,7 @@ def main() -> None:
         for context in args.context or ["command"]:
             for steps in args.steps or [300]:
                 for seed in args.seed or [0]:
-                    row = {**run(dataset, name, context, steps, args.lr, seed), "data": root, "machine": machine()}
+                    row = {**run(dataset, name, context, steps, args.lr, seed, args.slots, args.pointer_weight), "data": root, "machine": machine()}
                     print(f"{name:5s} {context:7s} steps {steps:4d} seed {seed}: action ok {row['action_ok']:.3f} "
                           f"successful {row['successful']:.3f} perfect {row['perfect']:.3f} "
                           f"loss {row['final_loss']:.4f} ({row['train_s']:.0f} s)", flush=True)

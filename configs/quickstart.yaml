@@ -5,7 +5,7 @@
 model:
   llm: smollm2-135m-instruct
   split: 15
-  action: {decoder: chunk, chunk_context: change}  # the scene protocol's decoder (docs/recipe.md)
+  action: {decoder: chunk, chunk_context: change, chunk_slots: 3}  # the scene protocol's decoder (docs/recipe.md)
   cmt: {null_baseline: true, residual_init: random, dropout: 0.0}
 data: {source: auto, vision_scaling: standard, vision_gain: 6.0}
 task:

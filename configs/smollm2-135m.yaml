@@ -13,6 +13,10 @@ model:
     # it reads x(action) − x(no action) of the CMT, not x: every prompt of a signal shares most
     # of x (execute: action right 76.7 % -> 99.2 % with the mix below, docs/recipe.md)
     chunk_context: change
+    # it points at one of the scene's 3 cube positions (supervised by the one the demonstration
+    # moved, train.pointer_weight) and reads the scene only through that pointer: the motion of
+    # one cube, never a blend of two, and unseen (verb, colour) pairs compose (docs/recipe.md)
+    chunk_slots: 3
   cmt:
     # W·(x(action) − x(no action)): translate's at-rest input leaves the LLM exactly itself
     # (retention by construction), and no action-independent soft prompt can be learned

@@ -26,6 +26,7 @@ from safetensors.torch import load_file, save_file
 from . import __version__
 from .adapters import adapter_for
 from .errors import CheckpointError
+from .hub import CARD_NAME, write_card
 from .schema import to_dict
 
 CONFIG_NAME = "crossllm_config.json"
@@ -64,7 +65,9 @@ def write_atomic_dir(final: Path, write: callable) -> Path:
     try:
         write(tmp)
         files = sorted(p for p in tmp.rglob("*") if p.is_file())
-        manifest = {str(p.relative_to(tmp)): {"size": p.stat().st_size, "sha256": _sha256(p)} for p in files}
+        # the model card is documentation: crossllm eval rewrites it, the Hub shows it
+        manifest = {str(p.relative_to(tmp)): {"size": p.stat().st_size, "sha256": _sha256(p)}
+                    for p in files if p.relative_to(tmp) != Path(CARD_NAME)}
         (tmp / MANIFEST_NAME).write_text(json.dumps(manifest, indent=1))
         for p in [*files, tmp / MANIFEST_NAME]:
             with open(p, "rb") as f:
@@ -125,6 +128,8 @@ def save_checkpoint(model, directory: str | os.PathLike, extra: dict[str, Any] |
                  "path": r.path if r else None, "gguf_file": r.gguf_file if r else None,
                  "fingerprint": llm_fingerprint(model.llm)},
         "normalizers": model.normalizers.to_dict(),
+        "parameters": {"trainable": sum(p.numel() for p in model.parameters() if p.requires_grad),
+                       "frozen": sum(p.numel() for p in model.llm.parameters() if not p.requires_grad)},
         **(extra or {}),
     }
     tensors = {k: v.detach().cpu().contiguous() for k, v in model.trainable_state_dict().items()}
@@ -135,6 +140,7 @@ def save_checkpoint(model, directory: str | os.PathLike, extra: dict[str, Any] |
             save_file({k: v.detach().cpu().contiguous() for k, v in extra_tensors.items()},
                       str(tmp / STATE_TENSORS))
         (tmp / CONFIG_NAME).write_text(json.dumps(meta, indent=2))
+        write_card(tmp, meta)
         model.save_extra_files(tmp)
 
     return write_atomic_dir(Path(directory), write)

@@ -25,7 +25,7 @@ class ChunkDecoder(nn.Module):
     interface of :class:`crossllm.action.ActionDecoder`; reads ``vision[:, 0]`` only."""
 
     def __init__(self, context_size: int, vision_dim: int, joint_dim: int, horizon: int, hidden: int = 512,
-                 film: int = 256, command_size: int = 0):
+                 film: int = 256, command_size: int = 0, slots: int = 0):
         super().__init__()
         self.horizon, self.joint_dim = horizon, joint_dim
         self.command = nn.Linear(context_size, film)
@@ -36,6 +36,10 @@ class ChunkDecoder(nn.Module):
         # the scene through one hidden layer: the colour at each position is nearly linear in
         # the visual features, but one layer more found the command's cube in fewer steps
         self.scene = nn.Sequential(nn.Linear(vision_dim + joint_dim, film), nn.GELU(), nn.Linear(film, film))
+        if slots:  # a pointer at one of `slots` things in the scene (why: see _point)
+            self.slot_keys = nn.Linear(film, slots * film)
+            self.slot_query = nn.Linear(film, film)
+            self.slot_values = nn.Parameter(torch.randn(slots, film))
         self.hidden = nn.Linear(3 * film, hidden)
         self.out = nn.Linear(hidden, (horizon - 1) * joint_dim)
 
@@ -49,8 +53,18 @@ class ChunkDecoder(nn.Module):
         self.command_mean.copy_(features.mean(0))
         self.command_std.copy_(features.std(0).clamp(min=1e-3 * float(features.std(0).max()) + 1e-8))
 
+    def _point(self, c: Tensor, e: Tensor) -> tuple[Tensor, Tensor]:
+        """Which thing of the scene the command names, as a learned embedding of that slot.
+        Without it the decoder blends the motions of two cubes in proportion to how sure it
+        is of the colours; a softmax over slots saturates, and the blend goes."""
+        keys = self.slot_keys(e).view(e.shape[0], -1, e.shape[-1])  # (B, S, film)
+        score = torch.einsum("bf,bsf->bs", self.slot_query(c), keys) / keys.shape[-1] ** 0.5
+        return torch.softmax(score, -1) @ self.slot_values.to(c.dtype), score
+
     def forward(self, context: Tensor, first_joints: Tensor, vision: Tensor, steps: int,
-                lengths: Tensor | None = None, command: Tensor | None = None) -> Tensor:
+                lengths: Tensor | None = None, command: Tensor | None = None,
+                return_pointer: bool = False) -> Tensor | tuple[Tensor, Tensor | None]:
+        """``return_pointer``: also the pointer's logits over the scene slots (None without)."""
         if steps > self.horizon - 1:
             raise ValueError(f"the chunk decoder predicts {self.horizon - 1} steps after the first "
                              f"(action.horizon = {self.horizon}), {steps} were asked for")
@@ -60,7 +74,11 @@ class ChunkDecoder(nn.Module):
                 raise ValueError("this chunk decoder reads the command's state: pass command=")
             c = c + self.words(((command - self.command_mean) / self.command_std).to(c.dtype))
         e = self.scene(torch.cat([vision[:, 0], first_joints], -1).to(c.dtype))
+        pointer = None
+        if hasattr(self, "slot_keys"):  # the scene reaches the chunk only through the pointer
+            e, pointer = self._point(c, e)
         h = F.gelu(self.hidden(torch.cat([c, e, c * e], -1)))
         delta = self.out(h).view(-1, self.horizon - 1, self.joint_dim)[:, :steps]
         start = torch.atanh(first_joints.clamp(-0.999, 0.999)).to(delta.dtype)
-        return torch.tanh(start[:, None] + delta)
+        joints = torch.tanh(start[:, None] + delta)
+        return (joints, pointer) if return_pointer else joints

@@ -97,12 +97,20 @@ class TaskConfig:
     # frozen upper stack); the others train the joints alone and skip the upper stack, several
     # times cheaper. Execute from the scene needs many more steps than its text does (docs/recipe.md)
     execute_text_share: float = 1.0
+    # share of execute's training prompts rephrased with a random pattern of ``phrasings`` (a
+    # pattern file as crossllm eval --patterns reads; None: crossllm/tasks/phrasings.txt, which
+    # holds none of the evaluation's patterns): the command is then not always its last words
+    phrasing_share: float = 0.0
+    phrasings: Optional[str] = None
 
     def probabilities(self) -> dict[str, float]:
         probs = dict(self.signals) if self.signals is not None else dict(SIGNAL_PRESETS[self.preset])
         return {k: float(v) for k, v in probs.items() if float(v) > 0}
 
     def validate(self) -> None:
+        _check(0.0 <= self.phrasing_share <= 1.0, f"task.phrasing_share must be in [0, 1], got {self.phrasing_share}")
+        _check(self.phrasings is None or Path(self.phrasings).is_file(),
+               f"task.phrasings: no pattern file {self.phrasings!r} (null: the built-in training phrasings)")
         _check(0.0 <= self.execute_text_share <= 1.0,
                f"task.execute_text_share must be in [0, 1], got {self.execute_text_share}")
         _check(self.protocol in PROTOCOLS,
@@ -138,6 +146,9 @@ class TrainConfig:
     loss: str = "mixed"  # mixed | decoder | h_vector
     alpha: float = 1.0  # weight of the language loss
     beta: float = 1.0  # weight of the action loss
+    # weight of the chunk decoder's pointer cross-entropy (model.action.chunk_slots > 0): which
+    # scene position the commanded action manipulates
+    pointer_weight: float = 0.1
     eval_every: float = 0.0  # in epochs; 0: only at the end
     probe_size: int = 16  # test samples of the action-pathway probe run at each eval (0: off; crossllm.diagnostics)
     save_every: float = 0.0  # in epochs; 0: only at the end
@@ -163,6 +174,7 @@ class TrainConfig:
         _check(self.loss in ("mixed", "decoder", "h_vector"),
                f"train.loss must be mixed, decoder or h_vector, got {self.loss!r}")
         _check(self.alpha >= 0 and self.beta >= 0, "train.alpha and train.beta must be >= 0")
+        _check(self.pointer_weight >= 0, f"train.pointer_weight must be >= 0, got {self.pointer_weight}")
         _check(self.keep_last >= 1, "train.keep_last must be >= 1")
         _check(self.mixed_precision in ("no", "bf16", "fp16"), "train.mixed_precision must be no, bf16 or fp16")
         _check(self.warmup_steps >= 0, f"train.warmup_steps must be >= 0, got {self.warmup_steps}")

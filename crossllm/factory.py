@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 from .action_io import Normalizers
 from .checkpoint import is_checkpoint, llm_fingerprint, load_trainable_state, read_meta, verify
 from .errors import CheckpointError
+from .hub import checkpoint_from_hub
 from .loading import ResolvedLLM, load_llm
 from .method_registry import METHODS, spec_of_model
 from .schema import ModelConfig, from_dict
@@ -35,6 +36,9 @@ def from_pretrained(name_or_path: str, split: int | None = None, model_cls: type
     """See :meth:`CrossModel.from_pretrained`; ``model_cls``: build that method (None: ``method``)."""
     if is_checkpoint(name_or_path):
         return load_checkpoint(name_or_path, split=split, **overrides)
+    pushed = checkpoint_from_hub(name_or_path, overrides.get("revision"))
+    if pushed is not None:  # a checkpoint's repo id (push_to_hub)
+        return load_checkpoint(pushed, split=split, **{k: v for k, v in overrides.items() if k != "revision"})
     data = {k: v for k, v in overrides.items() if k not in ("normalizers", "seed")}
     data = {k: (dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v) for k, v in data.items()}
     if model_cls is not None:

@@ -101,6 +101,9 @@ def _gemma3_gguf() -> ResolvedLLM:
 # Aliases for models that ship offline through a package (name -> resolver).
 ALIASES = {"smollm2-135m-instruct": _smollm2_gguf, "smollm2": _smollm2_gguf,
            "gemma3-270m": _gemma3_gguf}
+# ... and the Hub models their GGUF files were converted from (a model card's base_model)
+ALIAS_HUB_IDS = {"smollm2-135m-instruct": "HuggingFaceTB/SmolLM2-135M-Instruct",
+                 "smollm2": "HuggingFaceTB/SmolLM2-135M-Instruct", "gemma3-270m": "google/gemma-3-270m"}
 
 
 def resolve_llm(name_or_path: str) -> ResolvedLLM:
@@ -139,7 +142,8 @@ def _hub_reachable(timeout: float = 3.0) -> bool:
 def _offline_error(name: str) -> ModelLoadError:
     return ModelLoadError(
         f"model {name!r} is not in the local Hugging Face cache and the hub cannot be reached "
-        f"(offline). Pass a local model directory (one written by save_pretrained), a .gguf file, "
+        f"(offline). Pass a local model directory (an HF model or a crossllm checkpoint written by "
+        f"save_pretrained), a .gguf file, "
         f"or an offline alias ('smollm2-135m-instruct', 'gemma3-270m'); or download it where the hub is reachable."
     )
 

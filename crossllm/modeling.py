@@ -45,6 +45,7 @@ class CrossOutput:
     joints: Tensor | None  # (B, T-1, J) predicted joints at steps 1..T-1
     logits: Tensor | None  # (B, L, V); with ``logits="labelled"``: (N, V), one row per label
     logit_labels: Tensor | None = None  # (N,) the labels of those rows
+    pointer_logits: Tensor | None = None  # (B, slots): the chunk decoder's pointer at the scene
 
 
 class CrossModel(nn.Module):
@@ -86,14 +87,30 @@ class CrossModel(nn.Module):
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_pretrained(cls, name_or_path: str, split: int | None = None, **overrides: Any) -> "CrossModel":
-        """An HF model id, a local HF directory, a ``.gguf`` file, an alias, or a directory
-        written by :meth:`save_pretrained` (which rebuilds the whole model). On ``CrossModel``
+        """An HF model id, a local HF directory, a ``.gguf`` file, an alias, or a checkpoint
+        written by :meth:`save_pretrained` or pushed by :meth:`push_to_hub` (its directory or its
+        Hub repo id; either rebuilds the whole model). On ``CrossModel``
         ``model.method`` picks the class; on a method's class, that method."""
         return factory.from_pretrained(name_or_path, split=split, model_cls=None if cls is CrossModel else cls, **overrides)
 
     def save_pretrained(self, directory: str | Path) -> Path:
-        """Write the trainable weights (safetensors) and a JSON config naming the base LLM."""
+        """Write the trainable weights (safetensors), a JSON config naming the base LLM and a
+        model card (``README.md``, ``crossllm/hub.py``)."""
         return save_checkpoint(self, directory)
+
+    def push_to_hub(self, repo_id: str, *, token: str | None = None, private: bool | None = None,
+                    revision: str | None = None, commit_message: str = "Upload crossllm checkpoint") -> str:
+        """Save the trainable weights and upload them with their card to the Hugging Face Hub
+        repo ``repo_id`` (created if needed); ``from_pretrained(repo_id)`` loads them back.
+        Offline it fails at once, naming the cause."""
+        import tempfile
+
+        from .hub import push_to_hub
+
+        with tempfile.TemporaryDirectory() as tmp:
+            path = self.save_pretrained(Path(tmp) / "checkpoint")
+            return push_to_hub(path, repo_id, token=token, private=private, revision=revision,
+                               commit_message=commit_message)
 
     def train(self, mode: bool = True) -> "CrossModel":
         super().train(mode)

@@ -54,6 +54,10 @@ class ActionConfig:
     # (with cmt.null_baseline) the "change" x(action) − x(no action), which drops the part every
     # prompt of a signal shares (docs/recipe.md)
     chunk_context: str = "output"
+    # how many things of the scene a command can name (CLANT: 3 cube positions); > 0: the chunk
+    # decoder points at one of them, supervised by the position the demonstration manipulated
+    # (train.pointer_weight), and reads the scene through that pointer only (docs/recipe.md)
+    chunk_slots: int = 0
 
     def output_horizon(self) -> int:
         return self.max_steps if self.horizon is None else self.horizon
@@ -70,6 +74,8 @@ class ActionConfig:
         check(self.decoder in ACTION_DECODERS,
               f"action.decoder must be one of {', '.join(ACTION_DECODERS)}, got {self.decoder!r}")
         check(self.chunk_hidden >= 1, f"action.chunk_hidden must be >= 1, got {self.chunk_hidden}")
+        check(isinstance(self.chunk_slots, int) and self.chunk_slots >= 0,
+              f"action.chunk_slots must be an integer >= 0, got {self.chunk_slots!r}")
         check(self.chunk_context in ("output", "change"),
               f"action.chunk_context must be output or change, got {self.chunk_context!r}")
 

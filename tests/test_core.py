@@ -112,7 +112,7 @@ def test_save_load_round_trip_is_bit_exact(tiny_dir, tmp_path):
             p.add_(0.01)
     out = m.save_pretrained(tmp_path / "ckpt")
     files = sorted(p.name for p in out.iterdir())
-    assert files == ["crossllm_config.json", "manifest.json", "model.safetensors"]
+    assert files == ["README.md", "crossllm_config.json", "manifest.json", "model.safetensors"]
     # only the trainable weights: far smaller than the LLM
     assert (out / "model.safetensors").stat().st_size < 4 * sum(p.numel() for p in m.parameters() if p.requires_grad) + 10_000
     r = CrossModel.from_pretrained(str(out))

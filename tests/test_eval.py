@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -56,7 +57,8 @@ def _bleu(b):
 def test_eval_writes_every_file_with_the_documented_schema(evaluated):
     out, m = evaluated
     pngs = ["curves.png", "progress.png", "robustness_test.png", "robustness_train.png"] + [
-        f"trajectories_{s}_{p}.png" for s in ("execute", "repeat_action") for p in ("train", "test")]
+        f"{kind}_{s}_{p}.png" for kind in ("trajectories", "hand_paths")
+        for s in ("execute", "repeat_action") for p in ("train", "test")]
     for name in pngs:
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     assert set(m["files"]) == set(pngs) | {"metrics.json", "report.md", "predictions.jsonl"}
@@ -123,6 +125,20 @@ def test_eval_writes_every_file_with_the_documented_schema(evaluated):
         assert heading in report
     assert "| action sensitivity % | distinct outputs | command following % | trajectory change % |" in report
     assert "| `Would you please {verb} the {colour} cube` |" in report
+    assert "![hand_paths_execute_test.png](hand_paths_execute_test.png)" in report
+
+
+def test_eval_puts_its_table_into_the_checkpoint_card(evaluated, tiny_run):
+    from crossllm.checkpoint import verify
+
+    out, m = evaluated
+    final = Path(m["checkpoint"]["path"])
+    card = (final / "README.md").read_text()
+    assert card.startswith("---\nlibrary_name: crossllm\n") and "Not evaluated yet" not in card
+    row = next(line for line in card.splitlines() if line.startswith("| execute |"))
+    nrmse = f"{m['execute']['test']['action']['nrmse']:.2f}"
+    assert nrmse in row.split(" | ")
+    verify(final)  # the weights' manifest still holds
 
 
 def test_describe_accuracy_equals_a_hand_computation_over_the_generated_strings(evaluated):

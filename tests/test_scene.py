@@ -210,3 +210,41 @@ def test_the_readme_execute_example_runs_as_written(tiny_dir, tmp_path, monkeypa
     assert env["trajectory"].shape == (85, 10)
     np.testing.assert_allclose(env["trajectory"][0], env["joints"], atol=1e-3)
     np.testing.assert_array_equal(env["next_joints"], env["trajectory"][1])
+
+
+def test_the_pointer_is_supervised_by_the_cube_the_demonstration_moved(tiny_dir):
+    cfg = load_config(None, [f"model.llm={tiny_dir('llama')}", "data.source=synthetic",
+                             "model.action.decoder=chunk", "model.action.chunk_slots=3"])
+    dataset, model, task = build(cfg, dataset=make_synthetic(n_arrangements=4))
+    train = dataset.split("train")
+    batch = task.batch("execute", "train", list(range(6)), torch.Generator().manual_seed(0))
+    assert batch.pointer_target.tolist() == [train[i].position_index for i in range(6)]
+    assert task.batch("translate", "train", [0, 1], None).pointer_target is None
+    total, logs = task.loss(batch)
+    assert logs["pointer"] > 0 and float(total.detach()) > logs["action"]
+    total.backward()  # the pointer's cross-entropy reaches its query and keys
+    assert model.action_decoder.slot_query.weight.grad.abs().sum() > 0
+    assert model.action_decoder.slot_keys.weight.grad.abs().sum() > 0
+
+    few = load_config(None, [f"model.llm={tiny_dir('llama')}", "data.source=synthetic",
+                             "model.action.decoder=chunk", "model.action.chunk_slots=2"])
+    _, _, task2 = build(few, dataset=dataset)
+    right = [i for i, s in enumerate(train) if s.position_index == 2][:2]
+    with pytest.raises(ValueError, match="scene position 2, but model.action.chunk_slots is 2"):
+        task2.loss(task2.batch("execute", "train", right, None))
+    with pytest.raises(ConfigError, match="action.chunk_slots must be an integer >= 0"):
+        load_config(None, [f"model.llm={tiny_dir('llama')}", "model.action.chunk_slots=-1"])
+
+
+def test_with_slots_the_scene_reaches_the_chunk_only_through_the_pointer():
+    torch.manual_seed(0)
+    dec = ChunkDecoder(8, 30, 10, horizon=12, slots=3)
+    ctx, j0 = torch.randn(4, 8), torch.rand(4, 10) * 2 - 1
+    v, other = torch.randn(4, 12, 30), torch.randn(4, 12, 30)
+    out, pointer = dec(ctx, j0, v, 11, return_pointer=True)
+    assert pointer.shape == (4, 3)
+    assert not torch.allclose(dec(ctx, j0, other, 11), out)  # another scene: another cube
+    with torch.no_grad():  # a pointer blind to the scene: the chunk is too
+        dec.slot_keys.weight.zero_()
+        dec.slot_keys.bias.zero_()
+    torch.testing.assert_close(dec(ctx, j0, other, 11), dec(ctx, j0, v, 11))

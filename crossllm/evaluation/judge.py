@@ -190,6 +190,10 @@ class KinematicJudge(ActionJudge):
             self._palms[code] = palms[:, arm]
             self._dense[code] = _resample_by_arc_length(palms[:, arm], _REACH_SAMPLES)
 
+    def palm_path(self, code: str) -> np.ndarray:
+        """(T, 3) the reference's active palm, metres (x forward, y to the robot's left, z up)."""
+        return self._palms[_check_code(code)]
+
     def active_arm_name(self, code: str) -> str:
         return ARMS[self.active_arm[_check_code(code)]]
 

@@ -6,9 +6,11 @@ import time
 from pathlib import Path
 
 from crossllm.evaluation.common import write_json
-from crossllm.evaluation.plots import plot_curves, plot_progress, plot_robustness, plot_trajectories
-from crossllm.evaluation.report import render_report
-from crossllm.evaluation.signals_eval import SignalRun
+from crossllm.evaluation.plots import plot_curves, plot_hand_paths, plot_progress, plot_robustness, plot_trajectories
+from crossllm.checkpoint import is_checkpoint
+from crossllm.evaluation.report import card_table, render_report
+from crossllm.hub import add_evaluation
+from crossllm.evaluation.signals_eval import SignalRun, make_judge
 
 TRAJECTORY_SAMPLES = 3  # samples per trajectory plot
 REPORT_EXAMPLES = 3  # generated strings per signal and split shown in report.md
@@ -36,9 +38,13 @@ def write_outputs(out: Path, metrics: dict, runs: dict[tuple[str, str], SignalRu
         files.append(plot_curves(metrics["checkpoints"], ev["signals"], ev["splits"], out / "curves.png").name)
         plot_progress(metrics["checkpoints"], ev["splits"], out / "progress.png")
         files.append("progress.png")
+    judge = make_judge(dataset)[0] if dataset is not None else None
     for (signal, split), run in runs.items():
         if signal in judged_signals:  # a whole demonstration: worth a trajectory plot
             files.append(plot_trajectories(run, out / f"trajectories_{signal}_{split}.png", TRAJECTORY_SAMPLES).name)
+            if judge is not None and run.predicted:  # and the hand over the table, one sample per action
+                files.append(plot_hand_paths(run, dataset.split(split), judge,
+                                             out / f"hand_paths_{signal}_{split}.png").name)
     for split, result in (metrics.get("robustness") or {}).items():
         files.append(plot_robustness(result, out / f"robustness_{split}.png",
                                      f"execute with rephrased commands ({split})").name)
@@ -52,4 +58,7 @@ def write_outputs(out: Path, metrics: dict, runs: dict[tuple[str, str], SignalRu
     examples = {key: list(zip(r.prompts, r.outputs, r.references))[:REPORT_EXAMPLES]
                 for key, r in runs.items() if r.outputs is not None}
     (out / "report.md").write_text(render_report(metrics, files, examples))
+    checkpoint = metrics["checkpoint"].get("path")
+    if checkpoint and is_checkpoint(checkpoint):  # the model card shows what eval measured
+        add_evaluation(checkpoint, card_table(metrics))
     return files

@@ -207,3 +207,69 @@ def plot_comparison(rows, methods: list[str], path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def cube_positions(judge) -> dict[str, np.ndarray]:
+    """Where each cube position's four strokes (push, pull, two slides) meet, on the table
+    (x forward, y to the robot's left; metres): the data set has no cube coordinates, and that
+    meeting point is where every stroke of that position touches its cube."""
+    from crossllm.evaluation.judge import POSITIONS, _point_to_polyline
+
+    found = {}
+    for p in POSITIONS:
+        codes = [c for c in judge.references if c.split("-")[1] == p]
+        paths = [judge.palm_path(c)[:, :2] for c in codes]
+        if not paths:
+            continue
+        points = np.concatenate(paths)
+        cost = sum(_point_to_polyline(np.c_[points, np.zeros(len(points))], np.c_[q, np.zeros(len(q))])
+                   for q in paths)
+        found[p] = points[int(np.argmin(cost))]
+    return found
+
+
+def plot_hand_paths(run: SignalRun, samples: list, judge, path: Path, per_action: int = 1) -> Path:
+    """The active hand's path over the table, seen from above (forward kinematics of the
+    palm): generated (solid) against recorded (dashed), for ``per_action`` samples of each
+    action, with the cube positions marked and each panel titled with the judge's verdict."""
+    from crossllm.evaluation.judge import SampleContext
+    from crossllm.evaluation.kinematics import palm_positions
+
+    chosen: dict[str, list[int]] = {}
+    for k, i in enumerate(run.indices):
+        code = samples[i].action
+        if code in judge.references and len(chosen.setdefault(code, [])) < per_action:
+            chosen[code].append(k)
+    picks = [(code, k) for code in sorted(chosen) for k in chosen[code]]
+    cols = min(4, max(1, len(picks)))
+    rows = max(1, -(-len(picks) // cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(3.0 * cols, 2.2 * rows + 0.4), squeeze=False)
+    cubes = cube_positions(judge)
+    for ax in axes.flat:
+        ax.set_visible(False)
+    for ax, (code, k) in zip(axes.flat, picks):
+        ax.set_visible(True)
+        arm = judge.active_arm[code]
+        gold = palm_positions(run.target[k])[:, arm]
+        pred = palm_positions(run.predicted[k])[:, arm]
+        verdict = judge.judge(run.predicted[k], SampleContext(code))
+        for p, xy in cubes.items():
+            ax.add_patch(plt.Rectangle((xy[1] - 0.025, xy[0] - 0.025), 0.05, 0.05, color="0.85", zorder=0))
+            ax.annotate(p, (xy[1], xy[0]), fontsize=7, ha="center", va="center", color="0.4")
+        ax.plot(gold[:, 1], gold[:, 0], "k--", lw=1.2, label="recorded")
+        ax.plot(pred[:, 1], pred[:, 0], color="C3" if not verdict.successful else "C2", lw=1.5, label="generated")
+        ax.plot(gold[0, 1], gold[0, 0], "ko", ms=3)
+        status = "successful" if verdict.successful else ("right action" if verdict.action_ok else
+                                                          f"judged {verdict.predicted}")
+        ax.set_title(f"{code}, #{run.indices[k]}: {status}\nmax dev {100 * verdict.max_dev_m:.1f} cm", fontsize=7)
+        ax.set_xlim(0.32, -0.32)  # the robot's left on the left, as seen from behind it
+        ax.set_ylim(0.14, 0.40)
+        ax.set_aspect("equal")
+        ax.tick_params(labelsize=6)
+    axes[0, 0].legend(fontsize=6, loc="lower left")
+    fig.suptitle(f"{run.signal} ({run.split}): the hand over the table, from above "
+                 f"(grey: cube positions; x forward, y left, metres)", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

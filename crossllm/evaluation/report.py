@@ -40,6 +40,33 @@ def _signal_row(signal: str, m: dict) -> list[str]:
             _fmt(sens.get("trajectory_change"))]
 
 
+def card_table(metrics: dict) -> str:
+    """The evaluation section of the checkpoint's model card: what was evaluated, then the
+    signals table of the last split evaluated (report.md has the rest)."""
+    ev, data = metrics["evaluation"], metrics["data"]
+    split = ev["splits"][-1]
+    header = ["signal", "n", "any variant %", "BLEU-2 sent.", "NRMSE %", "action ok %", "successful %",
+              "perfect %", "action sensitivity %", "command following %"]
+    rows = []
+    for signal in ev["signals"]:
+        m = metrics[signal][split]
+        lang, judge, sens = m.get("language") or {}, m.get("judge") or {}, m.get("sensitivity") or {}
+        rows.append([signal, m["n"], _fmt(lang.get("sentence_accuracy_any_variant"), SHARE),
+                     _fmt((lang.get("bleu2") or {}).get("sentence_mean")), _fmt(m["action"]["nrmse"]),
+                     _fmt(judge.get("action_ok"), SHARE), _fmt(judge.get("successful"), SHARE),
+                     _fmt(judge.get("perfect"), SHARE), _fmt(sens.get("action_sensitivity"), SHARE),
+                     _fmt(sens.get("command_following"), SHARE)])
+    retention = (metrics.get("translate_retention") or {}).get(split)
+    lines = [f"`crossllm eval` on {data['name']}, split scheme {data['split_scheme']}, {split} split "
+             f"({data['splits'][split]['evaluated']} samples); execute in the "
+             f"{ev.get('protocol', 'scene')} protocol.", ""]
+    lines += _table(header, rows)
+    if retention:
+        lines += ["", f"Translate, identical to the frozen LLM's own output: "
+                      f"{_fmt(retention['crossmodel_vs_unsplit']['exact_match'], SHARE)} %."]
+    return "\n".join(lines)
+
+
 def _curve_cell(m: dict) -> str:
     lang = m.get("language")
     if lang is None:

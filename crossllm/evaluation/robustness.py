@@ -17,6 +17,7 @@ from pathlib import Path
 
 from crossllm.evaluation.common import EvaluationError
 from crossllm.evaluation.signals_eval import action_metrics, judge_metrics, run_signal
+from crossllm.tasks.phrasing import capital, fill
 from crossllm.tasks.signals import SIGNAL_PROMPTS
 
 # The paper's nine patterns (Table 3), written for "push red".
@@ -80,21 +81,17 @@ def load_patterns(path: str | Path | None) -> list[str]:
     return patterns
 
 
-def _cap(text: str) -> str:
-    return text[:1].upper() + text[1:]
-
-
 def render(pattern: str, verb: str, colour: str, replace_hyphens: bool = True) -> str:
     """``pattern`` for one sample; ``verb`` is CLANT's canonical spelling ("slide-to-left")."""
     shown = verb.replace("-", " ") if replace_hyphens else verb
-    values = {"verb": shown, "Verb": _cap(shown), "colour": colour, "Colour": _cap(colour)}
+    more = {}
     if {"alt", "Alt"} & set(_fields(pattern)):
         if verb not in ALTERNATIVE_PHRASES:
             raise EvaluationError(f"no alternative phrasing for verb {verb!r}; known verbs: "
                                   f"{', '.join(ALTERNATIVE_PHRASES)}")
         alt = ALTERNATIVE_PHRASES[verb].format(colour=colour)
-        values.update(alt=alt, Alt=_cap(alt))
-    return pattern.format(**values)
+        more = {"alt": alt, "Alt": capital(alt)}
+    return fill(pattern, shown, colour, **more)
 
 
 def evaluate_robustness(model, task, split: str, indices: list[int], patterns: list[str],

@@ -232,6 +232,7 @@ def evaluate_command(checkpoint, data=None, split="test", signals=None, robustne
                "training": training_info(metas[-1], run_cfg, dataset, run_dir),
                "evaluation": {"signals": ev.signals, "splits": splits, "limit": limit, "batch_size": batch_size,
                               "description_variant": 0, "robustness_patterns": pats if robustness else None,
+                              "protocol": ev.cfg.task.protocol,
                               "token_budget": {"per_row": "reference tokens + margin", "margin": GENERATION_MARGIN,
                                                "cap": ev.token_cap, "empty_target": EMPTY_TARGET_TOKENS},
                               "checkpoints_evaluated": len(paths), "wall_time_s": None},

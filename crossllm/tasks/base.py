@@ -45,6 +45,7 @@ class SignalBatch:
     indices: list[int] = field(default_factory=list)
     references: list[str] | None = None  # e.g. reference translations, for evaluation only
     hidden_targets: list[str] | None = None  # "mse_text": texts whose frozen states are the target
+    pointer_target: Tensor | None = None  # (B,) the scene position the action manipulates
 
     @property
     def action_mask(self) -> Tensor:
@@ -111,8 +112,16 @@ class Task(ABC):
             l_lang = out.hidden.new_zeros(())
         l_act = masked_mse(out.joints, batch.action_target.to(out.joints.device), batch.action_mask.to(out.joints.device))
         total = tc.alpha * l_lang + tc.beta * l_act
-        return total, {"loss": float(total.detach()), "language": float(l_lang.detach()),
-                       "action": float(l_act.detach())}
+        logs = {"language": float(l_lang.detach()), "action": float(l_act.detach())}
+        if out.pointer_logits is not None and batch.pointer_target is not None:
+            target = batch.pointer_target.to(out.pointer_logits.device)
+            if int(target.max()) >= out.pointer_logits.shape[-1]:
+                raise ValueError(f"a sample manipulates scene position {int(target.max())}, but "
+                                 f"model.action.chunk_slots is {out.pointer_logits.shape[-1]}: raise it")
+            l_ptr = F.cross_entropy(out.pointer_logits.float(), target)
+            total = total + tc.pointer_weight * l_ptr
+            logs["pointer"] = float(l_ptr.detach())
+        return total, {"loss": float(total.detach()), **logs}
 
     def _hidden_text_mse(self, hidden: Tensor, mask: Tensor, texts: list[str], lower_fn) -> Tensor:
         """The paper's h-vector ablation: match the frozen states of another text (zero-padded

@@ -17,6 +17,7 @@ from __future__ import annotations
 import torch
 
 from .base import SignalBatch, Task, register_task
+from .phrasing import read_phrasings, rephrase
 from .signals import SIGNAL_PROMPTS, signal_action, translate_prompt
 
 
@@ -49,6 +50,22 @@ class NicoTask(Task):
 
     def batch(self, signal: str, split: str, indices: list[int], rng: torch.Generator | None,
               variant: int | None = None) -> SignalBatch:
+        batch = self._batch(signal, split, indices, rng, variant)
+        whole = ("execute", "repeat_action") + (("describe",) if self.cfg.task.describe_action == "trajectory" else ())
+        if signal in whole:  # the decoder draws the demonstration: which cube it moved
+            batch.pointer_target = torch.tensor([self.samples(split)[i].position_index for i in indices])
+        return batch
+
+    def _rephrased(self, description: str, rng: torch.Generator) -> str:
+        """``description`` in a random training phrasing, for ``task.phrasing_share`` of prompts."""
+        if float(torch.rand((), generator=rng)) >= self.cfg.task.phrasing_share:
+            return description
+        if not hasattr(self, "_phrasings"):
+            self._phrasings = read_phrasings(self.cfg.task.phrasings)
+        return rephrase(self._phrasings[int(torch.randint(len(self._phrasings), (1,), generator=rng))], description)
+
+    def _batch(self, signal: str, split: str, indices: list[int], rng: torch.Generator | None,
+               variant: int | None = None) -> SignalBatch:
         if signal not in self.signals:
             raise ValueError(f"unknown signal {signal!r}; valid: {', '.join(self.signals)}")
         samples = [self.samples(split)[i] for i in indices]
@@ -63,7 +80,10 @@ class NicoTask(Task):
                                "ce" if decoder else "mse", indices, refs)
         descriptions = [self.description(s, rng, variant) for s in samples]
         template = SIGNAL_PROMPTS[signal]
-        prompts = [template.format(description=d) for d in descriptions]
+        commands = descriptions
+        if signal == "execute" and rng is not None and self.cfg.task.phrasing_share > 0:
+            commands = [self._rephrased(d, rng) for d in descriptions]
+        prompts = [template.format(description=d) for d in commands]
         targets = descriptions if signal in ("describe", "repeat_language") else ["" for _ in samples]
         if self.cfg.train.loss == "h_vector":
             # the frozen states of a prompt that makes the LLM say the target (T5 echoes)

@@ -169,12 +169,16 @@ class CMTModel(CrossModel):
         hidden, h = self.cmt(low, self.positions(text.attention_mask), memory, text.attention_mask, change=change)
         w = text.prompt_mask.unsqueeze(-1).to(h.dtype)
         pooled = (h * w).sum(1) / w.sum(1).clamp(min=1.0)
-        traj = None
+        traj = pointer = None
         if joints:
             extra = {"command": self.command_state(low, text.prompt_mask)} \
                 if hasattr(self.action_decoder, "words") else {}
+            if hasattr(self.action_decoder, "slot_keys"):
+                extra["return_pointer"] = True
             traj = self.action_decoder(pooled, action.first_joints, action.decoder_vision, action.output_steps,
                                        action.out_lengths - 1, **extra)
+            if "return_pointer" in extra:
+                traj, pointer = traj
         out_logits = None
         if logits and self.is_encoder_decoder and text.labels is not None:
             # the decoder inputs HF would derive from the labels, without the loss HF would
@@ -183,14 +187,14 @@ class CMTModel(CrossModel):
             rows = text.labels != IGNORE if logits == "labelled" else None  # decoder position t predicts label t
             out_logits = self.adapter.upper_logits(hidden, text.attention_mask, decoder_input_ids=dec_ids, rows=rows)
             if rows is not None:
-                return CrossOutput(low, hidden, pooled, traj, out_logits, text.labels[rows])
+                return CrossOutput(low, hidden, pooled, traj, out_logits, text.labels[rows], pointer)
         elif logits == "labelled" and text.labels is not None:  # position t predicts token t+1
             rows = F.pad(text.labels[:, 1:] != IGNORE, (0, 1), value=False)
             out_logits = self.adapter.upper_logits(hidden, text.attention_mask, rows=rows)
-            return CrossOutput(low, hidden, pooled, traj, out_logits, text.labels[:, 1:][rows[:, :-1]])
+            return CrossOutput(low, hidden, pooled, traj, out_logits, text.labels[:, 1:][rows[:, :-1]], pointer)
         elif logits and not self.is_encoder_decoder:
             out_logits = self.adapter.upper_logits(hidden, text.attention_mask)
-        return CrossOutput(low, hidden, pooled, traj, out_logits)
+        return CrossOutput(low, hidden, pooled, traj, out_logits, None, pointer)
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
