@@ -73,7 +73,8 @@ def train(
     typer.echo(f"trained {result.step} steps ({result.epoch:.2f} epochs) in {result.wall_time:.1f} s; "
                f"checkpoint: {result.final_checkpoint}")
     if show and result.final_checkpoint is not None:  # what the model now does, on a few test samples
-        typer.echo(showcase(trainer.model, trainer.task, checkpoint=str(result.final_checkpoint)))
+        typer.echo(showcase(trainer.model, trainer.task, checkpoint=str(result.final_checkpoint),
+                            out_dir=Path(result.final_checkpoint).parent))
 
 
 @app.command("eval")

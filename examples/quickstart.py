@@ -26,7 +26,8 @@ def main() -> None:
     trainer = Trainer(cfg, progress=not TINY)
     result = trainer.fit()
     print(f"trained {result.step} steps in {result.wall_time:.1f} s -> {result.final_checkpoint}")
-    print(showcase(trainer.model, trainer.task, checkpoint=str(result.final_checkpoint)))  # a few test samples
+    print(showcase(trainer.model, trainer.task, checkpoint=str(result.final_checkpoint),  # a few test samples
+                   out_dir=result.final_checkpoint.parent))
 
     # 2. Use it: a checkpoint directory loads like any model (the base LLM is found again by name).
     model = CrossModel.from_pretrained(str(result.final_checkpoint))

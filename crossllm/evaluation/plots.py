@@ -260,7 +260,7 @@ def plot_hand_paths(run: SignalRun, samples: list, judge, path: Path, per_action
         ax.plot(pred[:, 1], pred[:, 0], color="C3" if not verdict.successful else "C2", lw=1.5, label="generated")
         ax.plot(gold[0, 1], gold[0, 0], "ko", ms=3)
         status = "successful" if verdict.successful else ("right action" if verdict.action_ok else
-                                                          f"judged {verdict.predicted}")
+                                                          f"judged {verdict.predicted_action}")
         ax.set_title(f"{code}, #{run.indices[k]}: {status}\nmax dev {100 * verdict.max_dev_m:.1f} cm", fontsize=7)
         ax.set_xlim(0.32, -0.32)  # the robot's left on the left, as seen from behind it
         ax.set_ylim(0.14, 0.40)

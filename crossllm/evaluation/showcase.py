@@ -5,12 +5,16 @@ record (two or three samples per signal); it ends with the ``crossllm eval`` com
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from crossllm.evaluation.common import joint_range, select_indices
+from crossllm.evaluation.judge import SampleContext
 from crossllm.evaluation.metrics import normalize_text
 from crossllm.evaluation.retention import generate_unsplit
-from crossllm.evaluation.signals_eval import run_signal
+from crossllm.evaluation.plots import plot_hand_paths
+from crossllm.evaluation.signals_eval import make_judge, run_signal
 
 
 def _short(text: str, width: int = 48) -> str:
@@ -23,32 +27,63 @@ def _nrmse(pred: np.ndarray, gold: np.ndarray, span: float) -> float:
     return float(100 * np.sqrt(np.mean((pred[1:n] - gold[1:n]) ** 2)) / span)
 
 
-def showcase(model, task, per_signal: int = 2, split: str = "test", checkpoint: str | None = None) -> str:
-    """A Markdown table: signal, prompt, output, target, NRMSE (%) of the trajectory."""
+def showcase(model, task, per_signal: int = 2, split: str = "test", checkpoint: str | None = None,
+             out_dir: str | Path | None = None) -> str:
+    """A Markdown table (signal, prompt, output, target, right?, NRMSE % of the trajectory) and
+    one line per signal of how many were right. Trajectories are shown as the FK judge sees
+    them: the action they are nearest to and how close the hand came to the demonstration's
+    path. With ``out_dir``: the table as ``showcase.md`` and the hand over the table for one
+    execute sample per action as ``showcase_hand_paths.png``."""
     samples = task.samples(split) or task.samples("train")
     split = split if task.samples(split) else "train"
     idx = select_indices(len(samples), per_signal)
     lo, hi = joint_range(samples)
-    rows = ["| signal | prompt | output | target | NRMSE % |", "|---|---|---|---|---:|"]
-    retention = None
+    judge = make_judge(task.dataset)[0] if getattr(task, "dataset", None) is not None else None
+    rows = ["| signal | prompt | output | target | right? | NRMSE % |", "|---|---|---|---|---|---:|"]
+    tally: dict[str, list[bool]] = {}
     for signal in task.signals:
         language = signal not in task.empty_target_signals
         run = run_signal(model, task, signal, split, idx, per_signal, language=language,
                          max_new_tokens=48 if signal == "translate" else 12, progress=False)
-        outputs = run.outputs if run.outputs is not None else ["(trajectory only)"] * len(idx)
-        targets = run.references
+        outputs = run.outputs if run.outputs is not None else [""] * len(idx)
+        chosen = [samples[i] for i in idx]
         if signal == "translate":  # the target to keep is the frozen LLM's own translation
-            targets = generate_unsplit(model, run.prompts, 48)
-            retention = sum(normalize_text(a) == normalize_text(b) for a, b in zip(run.outputs, targets))
-        for k in range(len(idx)):
+            variants = [[t] for t in generate_unsplit(model, run.prompts, 48)]
+        else:
+            variants = task.reference_variants(signal, chosen) or [[r] for r in run.references]
+        for k, sample in enumerate(chosen):
             err = _nrmse(run.predicted[k], run.target[k], hi - lo)
             prompt = run.prompts[k].split("user\n")[-1].split("<|im_end|>")[0] if signal == "translate" else run.prompts[k]
-            rows.append(f"| {signal} | {_short(prompt)} | {_short(outputs[k])} | {_short(targets[k] or '(empty)')} "
-                        f"| {err:.2f} |")
-    lines = ["", *rows]
-    if retention is not None:
-        lines.append(f"\ntranslate: {retention} of {len(idx)} outputs identical to the frozen LLM's own "
-                     f"(the target column there)")
+            if signal in task.judged_signals and judge is not None:  # a trajectory: what the judge says
+                verdict = judge.judge(run.predicted[k], SampleContext(sample.action))
+                output = f"{verdict.predicted_action}, hand within {100 * verdict.max_dev_m:.1f} cm of the path"
+                target, ok = sample.action, verdict.successful
+                mark = "yes" if ok else ("right action, off the path" if verdict.action_ok else "no")
+            elif language:
+                output, target = outputs[k] or "(nothing)", variants[k][0]
+                ok = normalize_text(outputs[k]) in {normalize_text(v) for v in variants[k]}
+                mark = "yes" if ok else "no"
+            else:
+                continue
+            tally.setdefault(signal, []).append(ok)
+            rows.append(f"| {signal} | {_short(prompt)} | {_short(output)} | {_short(target)} | {mark} | {err:.2f} |")
+    lines = ["", *rows, ""]
+    lines += [f"{signal}: {sum(v)} of {len(v)} right" + (" (translate: identical to the frozen LLM's own output; "
+              "describe: any of the sample's wordings; trajectories: successful by the FK judge)"
+              if signal == task.signals[0] else "") for signal, v in tally.items()]
+    if out_dir is not None:
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "showcase.md").write_text("\n".join(rows) + "\n")
+        lines.append(f"table: {out_dir / 'showcase.md'}")
+        if judge is not None and "execute" in task.signals:
+            per_action: dict[str, int] = {}
+            for i, sample in enumerate(samples):
+                per_action.setdefault(sample.action, i)
+            run = run_signal(model, task, "execute", split, sorted(per_action.values()), 16, language=False,
+                             progress=False)
+            picture = plot_hand_paths(run, samples, judge, out_dir / "showcase_hand_paths.png")
+            lines.append(f"picture (the hand over the table, one execute sample per action): {picture}")
     where = checkpoint or "RUN_DIR/final"
     lines.append(f"full report: crossllm eval --checkpoint {where} --robustness")
     return "\n".join(lines)
