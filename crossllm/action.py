@@ -106,7 +106,7 @@ class ActionEncoder(nn.Module):
       (its padding stays at the end, where it cannot influence earlier steps).
     Why not ``pack_padded_sequence``: on CPU its backward pass zero-fills and accumulates
     a gradient of the whole packed input at every time step, O(T x sum of lengths) memory
-    traffic that took most of a training step (docs/benchmarks.md). ``self.lstm`` owns the
+    traffic that took most of a training step (docs/history/benchmarks-2026-12.md). ``self.lstm`` owns the
     weights, so checkpoints keep their parameter names.
     """
 
@@ -161,11 +161,11 @@ class ActionDecoder(nn.Module):
     The recurrence is ``self.lstm``'s (same weights, same gate order), written out per
     step: on CPU a one-step ``nn.LSTM`` call costs about twice the written-out cell (one
     matmul per layer plus elementwise work), as the fused kernel is set up anew for every
-    call (docs/benchmarks.md).
+    call (docs/history/benchmarks-2026-12.md).
     """
 
     # Training differentiates the recurrence with crossllm/action_bptt.py (a hand-written
-    # backward: a quarter faster at batch 16 on CPU, even at 64; docs/benchmarks.md). False:
+    # backward: a quarter faster at batch 16 on CPU, even at 64; docs/history/benchmarks-2026-12.md). False:
     # autograd through the loop below, the reference that it is tested against; autocast
     # always takes the loop (its casts).
     bptt: bool = True

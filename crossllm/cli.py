@@ -85,6 +85,9 @@ def evaluate(
     signals: Optional[List[str]] = typer.Option(None, help="Signals to evaluate (default: all)."),
     robustness: bool = typer.Option(False, help="Also run the 9 command patterns of the paper's Table 3."),
     patterns: Optional[str] = typer.Option(None, help="Your own robustness pattern file (one pattern a line)."),
+    unseen_words: bool = typer.Option(False, help="Also execute with words training never used (crimson, nudge "
+                                                  "forward...: configs/vocabulary/unseen.yaml)."),
+    vocabulary: Optional[str] = typer.Option(None, help="Your own unseen-words file (implies --unseen-words)."),
     limit: Optional[int] = typer.Option(None, help="Evaluate at most this many samples per split."),
     batch_size: Optional[int] = typer.Option(
         None, help="Rows in flight per generation (a finished row's slot goes to the next prompt) and per act "
@@ -95,7 +98,7 @@ def evaluate(
     from .evaluation.runner import EVAL_BATCH, evaluate_command
 
     path = evaluate_command(checkpoint=checkpoint, data=data, split=split, signals=signals, robustness=robustness,
-                            patterns=patterns, limit=limit, out=out,
+                            patterns=patterns, limit=limit, out=out, unseen_words=unseen_words, vocabulary=vocabulary,
                             batch_size=EVAL_BATCH if batch_size is None else batch_size)
     typer.echo(f"wrote {path}")
 

@@ -33,7 +33,7 @@ from .text import TextBatch, encode
 # The frozen lower stack runs on chunks of about this many padded tokens: a batch of CLANT
 # translate prompts padded to its longest row is about half padding, and a few rows of
 # similar length still make matmuls large enough (translate training batch, SmolLM2: 2.9 s
-# as one padded batch, 1.5 s in chunks of 4 rows; docs/benchmarks.md).
+# as one padded batch, 1.5 s in chunks of 4 rows; docs/history/benchmarks-2026-12.md).
 LOWER_CHUNK_TOKENS = 512
 
 

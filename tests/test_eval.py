@@ -39,7 +39,7 @@ def evaluated(tiny_run, tmp_path_factory):
     from crossllm.cli import app
 
     out = tmp_path_factory.mktemp("eval")
-    res = CliRunner().invoke(app, ["eval", "--checkpoint", str(tiny_run), "--split", "both", "--robustness",
+    res = CliRunner().invoke(app, ["eval", "--checkpoint", str(tiny_run), "--split", "both", "--robustness", "--unseen-words",
                                    "--limit", str(LIMIT), "--out", str(out)])
     assert res.exit_code == 0, res.output
     return out, json.loads((out / "metrics.json").read_text())
@@ -63,7 +63,7 @@ def test_eval_writes_every_file_with_the_documented_schema(evaluated):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     assert set(m["files"]) == set(pngs) | {"metrics.json", "report.md", "predictions.jsonl"}
     assert m["schema_version"] == 2
-    assert set(m) == {"schema_version", *SIGNALS, "execute_recorded", "translate_retention", "robustness",
+    assert set(m) == {"schema_version", *SIGNALS, "execute_recorded", "translate_retention", "robustness", "unseen_words",
                       "parameters", "checkpoint", "data", "training", "evaluation", "checkpoints", "files"}
     # the scene protocol's execute, and beside it the same model given the recorded inputs
     for split in ("train", "test"):
@@ -126,6 +126,12 @@ def test_eval_writes_every_file_with_the_documented_schema(evaluated):
     assert "| action sensitivity % | distinct outputs | command following % | trajectory change % |" in report
     assert "| `Would you please {verb} the {colour} cube` |" in report
     assert "![hand_paths_execute_test.png](hand_paths_execute_test.png)" in report
+    assert "## Unseen words (test, execute)" in report
+    words = m["unseen_words"]["test"]
+    assert {"colour", "verb", "colour (control)", "verb (control)"} == set(words["summary"])
+    for row in words["words"]:
+        _share(row["action_ok"]), _share(row["successful"])
+        assert row["word"] in row["example"] and row["n"] >= 1
 
 
 def test_eval_puts_its_table_into_the_checkpoint_card(evaluated, tiny_run):

@@ -256,7 +256,7 @@ class DecoderOnlyAdapter(SplitAdapter):
         back, (1, N, H). Each sequence's positions start at 0, which is how HF's mask functions
         recognise packed sequences (no 2D mask): attention stays within each sequence, causal
         and, where a block slides, windowed. Nothing is computed for padding, a quarter of a
-        describe batch's upper-stack work (docs/benchmarks.md)."""
+        describe batch's upper-stack work (docs/history/benchmarks-2026-12.md)."""
         ctx = self.block_context(hidden, None, positions)
         for i in range(self.split, self.num_blocks):
             hidden = self.run_block(i, hidden, ctx)

@@ -4,7 +4,7 @@ Evaluation sizes each row's budget by its own reference (its tokens plus a margi
 model that does not stop rambles for a few tokens past a short reference, not for as long as
 the batch's longest one. A chat LLM's translations show why it pays: SmolLM2 ran 143 of
 CLANT's 360 test translations to their shared 162-token budget, and per-row budgets cut the
-tokens it decodes from 34,350 to 14,932 (docs/benchmarks.md).
+tokens it decodes from 34,350 to 14,932 (docs/history/benchmarks-2026-12.md).
 
 Greedy decoding is causal: a row's first ``b`` tokens do not depend on how many follow. So any
 generation path may decode every row to the batch's largest budget and cut each row to its own

@@ -10,7 +10,7 @@ more prompts than ``slots``, a finished row's slot goes to the next waiting prom
 into the freed rows of the cache, aligned to the end like the left-padded rows already there.
 One call then runs about as many steps as its rows' tokens fill, instead of each call of a
 fixed chunk running as long as its longest row (the 360 translate prompts of CLANT's test
-split: 236 s in chunks of 48, 201 s with 48 slots, equal texts; docs/benchmarks.md).
+split: 236 s in chunks of 48, 201 s with 48 slots, equal texts; docs/history/benchmarks-2026-12.md).
 
 The result equals HF's greedy output token for token (tests/test_greedy.py, per family):
 the same model call with the same cache, positions and mask, argmax, EOS then padding. It
@@ -20,7 +20,7 @@ is only used where HF would apply no logits processor (``plain_greedy``); anythi
 The KV cache is HF's ``DynamicCache`` with each full-attention layer in a buffer sized for
 the whole generation (``_PreallocatedLayer``): HF's layer appends a token by ``torch.cat``,
 which allocates and copies the whole cache at every step (O(T²) memory traffic; 12–18 % of
-a SmolLM2 translate batch's time on CPU, docs/benchmarks.md).
+a SmolLM2 translate batch's time on CPU, docs/history/benchmarks-2026-12.md).
 
 With slots and nothing injected per row (the plain LLM: evaluation's frozen reference), the
 tokens every prompt starts with, such as a chat template's system message (30 of SmolLM2's 54

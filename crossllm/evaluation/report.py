@@ -133,6 +133,17 @@ def render_report(metrics: dict, files: list[str], examples: dict[tuple[str, str
             out += [f"## Robustness ({split}, execute)", ""] + _table(
                 ["pattern", "example", "NRMSE %", "NRMSE padded %", "action ok %", "successful %", "perfect %"],
                 rows) + [""]
+    for split, r in (metrics.get("unseen_words") or {}).items():
+        rows = [[k, str(s["words"]), _fmt(s["action_ok"], SHARE), _fmt(s["successful"], SHARE),
+                 ", ".join(s["not_understood"]) or "-"] for k, s in r["summary"].items()]
+        out += [f"## Unseen words ({split}, execute)", "",
+                "Each word replaces one word of the canonical command; the trajectory is judged against "
+                "the sample's own action. Control: made-up words, the floor to read the others against.", ""]
+        out += _table(["words", "how many", "action ok %", "successful %", "action ok under 50 %"], rows) + [""]
+        out += _table(["kind", "replaces", "word", "example", "n", "action ok %", "successful %"], [
+            [w["kind"] + (" (control)" if w.get("control") else ""), w["replaces"] or "any", f"`{w['word']}`",
+             w["example"], w["n"], _fmt(w["action_ok"], SHARE), _fmt(w["successful"], SHARE)]
+            for w in r["words"]]) + [""]
     if len(metrics["checkpoints"]) > 1:
         split = ev["splits"][-1]
         rows = [[c["step"], _fmt(c["epoch"])] + [_curve_cell(c[s][split]) for s in ev["signals"]]

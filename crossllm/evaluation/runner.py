@@ -24,6 +24,7 @@ from crossllm.evaluation.checkpoints import find_checkpoints, run_config_of, sam
 from crossllm.evaluation.common import EvaluationError, joint_range, parse_split, select_indices
 from crossllm.evaluation.retention import retention_metrics, unsplit_reference
 from crossllm.evaluation.robustness import evaluate_robustness, load_patterns
+from crossllm.evaluation.unseen_words import evaluate_unseen_words, load_vocabulary
 from crossllm.evaluation.sensitivity import command_sensitivity, text_sensitivity
 from crossllm.evaluation.signals_eval import (EMPTY_TARGET_TOKENS, GENERATION_MARGIN, SignalRun, make_judge,
                                               run_signal, score_signal, token_budgets)
@@ -34,7 +35,7 @@ SCHEMA_VERSION = 2
 # (crossllm/adapters/greedy.py). Decoding on CPU reads the weights and the KV cache at every
 # step, so more rows gain little: SmolLM2, the 360 translate prompts of the test split, 236 s
 # in chunks of 48, 201 s with 48 slots, 192 s with 96, 196 s with 144, equal texts
-# (benchmarks/translate_batch.py --refill; docs/benchmarks.md).
+# (benchmarks/translate_batch.py --refill; docs/history/benchmarks-2026-12.md).
 EVAL_BATCH = 48
 
 
@@ -52,8 +53,10 @@ class Evaluator:
 
     def __init__(self, model, dataset, run_cfg, splits: list[str], signals: list[str] | None = None,
                  robustness: bool = False, patterns: list[str] | None = None, limit: int | None = None,
-                 batch_size: int = EVAL_BATCH, progress: bool = True):
+                 batch_size: int = EVAL_BATCH, progress: bool = True, vocabulary: dict | None = None):
+        """``vocabulary``: the unseen words to test execute with (``load_vocabulary``), or None."""
         self.dataset, self.cfg = dataset, run_cfg
+        self.vocabulary = vocabulary
         self.task = TASKS.get(run_cfg.task.name)(run_cfg, dataset, model)
         self.signals = _check_signals(signals, self.task)
         self.splits = splits
@@ -95,6 +98,12 @@ class Evaluator:
         if "execute" in self.signals and self.cfg.task.protocol == "scene":
             scores["execute_recorded"] = self._execute_recorded(model)
         scores["translate_retention"] = self._retention(model, result.runs) if "translate" in self.signals else None
+        scores["unseen_words"] = None
+        if self.vocabulary is not None:
+            scores["unseen_words"] = {
+                split: evaluate_unseen_words(model, self.task, split, self.indices[split], self.vocabulary,
+                                             self.judge, self.batch_size, self.progress)
+                for split in self.splits}
         scores["robustness"] = None
         if self.robustness:
             scores["robustness"] = {
@@ -192,7 +201,8 @@ def load_eval_dataset(run_cfg, data: str | None):
 
 
 def evaluate_command(checkpoint, data=None, split="test", signals=None, robustness=False, patterns=None,
-                     limit=None, batch_size=EVAL_BATCH, out=None, progress: bool = True) -> Path:
+                     limit=None, batch_size=EVAL_BATCH, out=None, progress: bool = True,
+                     unseen_words: bool = False, vocabulary: str | Path | None = None) -> Path:
     """Evaluate a checkpoint (or each checkpoint of a training directory); returns the output directory."""
     # Not at module level: the outputs module imports matplotlib, whose import writes
     # ~/.config/matplotlib, and training imports this module without plotting anything (its
@@ -203,13 +213,14 @@ def evaluate_command(checkpoint, data=None, split="test", signals=None, robustne
     t0 = time.time()
     splits = parse_split(split)
     pats = load_patterns(patterns)
+    words = load_vocabulary(vocabulary) if unseen_words or vocabulary is not None else None
     paths, run_dir = find_checkpoints(checkpoint)
     metas = [read_meta(p) for p in paths]
     run_cfg = run_config_of(metas[-1])
     _check_signals(signals, TASKS.get(run_cfg.task.name))  # fail before loading the LLM
     dataset = load_eval_dataset(run_cfg, data)
     model = load_checkpoint(paths[0]).eval()
-    ev = Evaluator(model, dataset, run_cfg, splits, signals, robustness, pats, limit, batch_size, progress)
+    ev = Evaluator(model, dataset, run_cfg, splits, signals, robustness, pats, limit, batch_size, progress, words)
     curve, final, loaded = [], None, metas[0]
     for i, (path, meta) in enumerate(zip(paths, metas)):
         if progress and len(paths) > 1:

@@ -34,6 +34,15 @@ def showcase(model, task, per_signal: int = 2, split: str = "test", checkpoint: 
     them: the action they are nearest to and how close the hand came to the demonstration's
     path. With ``out_dir``: the table as ``showcase.md`` and the hand over the table for one
     execute sample per action as ``showcase_hand_paths.png``."""
+    was_training = model.training
+    model.eval()  # what the model does when used, not with training's dropout
+    try:
+        return _showcase(model, task, per_signal, split, checkpoint, out_dir)
+    finally:
+        model.train(was_training)
+
+
+def _showcase(model, task, per_signal: int, split: str, checkpoint: str | None, out_dir) -> str:
     samples = task.samples(split) or task.samples("train")
     split = split if task.samples(split) else "train"
     idx = select_indices(len(samples), per_signal)

@@ -51,7 +51,7 @@ def token_budgets(model, references: Sequence[str], cap: int) -> list[int]:
     Per row, not the longest reference for all: an output that runs on past its reference by
     the margin cannot match it, and whatever it writes after that is no part of what is
     scored; a chat LLM's translation that does not stop ran to the longest one's budget instead
-    (143 of SmolLM2's 360 test translations, 2.3 times the tokens; docs/benchmarks.md)."""
+    (143 of SmolLM2's 360 test translations, 2.3 times the tokens; docs/history/benchmarks-2026-12.md)."""
     lengths = [len(ids) for ids in model.tokenizer(list(references), add_special_tokens=False)["input_ids"]] \
         if references else []
     return [max(GENERATION_MARGIN, min(cap, n + GENERATION_MARGIN)) for n in lengths]
