@@ -86,7 +86,7 @@ def evaluate(
     robustness: bool = typer.Option(False, help="Also run the 9 command patterns of the paper's Table 3."),
     patterns: Optional[str] = typer.Option(None, help="Your own robustness pattern file (one pattern a line)."),
     unseen_words: bool = typer.Option(False, help="Also execute with words training never used (crimson, nudge "
-                                                  "forward...: configs/vocabulary/unseen.yaml)."),
+                                                  "forward...: crossllm/evaluation/unseen_words.yaml)."),
     vocabulary: Optional[str] = typer.Option(None, help="Your own unseen-words file (implies --unseen-words)."),
     limit: Optional[int] = typer.Option(None, help="Evaluate at most this many samples per split."),
     batch_size: Optional[int] = typer.Option(

@@ -12,6 +12,7 @@ import importlib.util
 import json
 import os
 import socket
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import urlparse
@@ -125,6 +126,10 @@ def resolve_llm(name_or_path: str) -> ResolvedLLM:
     return ResolvedLLM(name_or_path)  # a hub id
 
 
+_PROBES: dict[tuple[str, int], tuple[float, bool]] = {}
+_PROBE_TTL_S = 2.0  # one from_pretrained asks twice (a checkpoint's repo id? a base LLM?): probe once
+
+
 def _hub_reachable(timeout: float = 3.0) -> bool:
     if os.environ.get("HF_HUB_OFFLINE", "0") not in ("0", "", "false", "False"):
         return False
@@ -132,11 +137,16 @@ def _hub_reachable(timeout: float = 3.0) -> bool:
 
     url = urlparse(constants.ENDPOINT)
     host, port = url.hostname or "", url.port or (443 if url.scheme == "https" else 80)
+    seen = _PROBES.get((host, port))
+    if seen is not None and time.monotonic() - seen[0] < _PROBE_TTL_S:
+        return seen[1]
     try:
         with socket.create_connection((host, port), timeout=timeout):
-            return True
+            reachable = True
     except OSError:
-        return False
+        reachable = False
+    _PROBES[(host, port)] = (time.monotonic(), reachable)
+    return reachable
 
 
 def _offline_error(name: str) -> ModelLoadError:

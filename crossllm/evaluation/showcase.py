@@ -5,6 +5,7 @@ record (two or three samples per signal); it ends with the ``crossllm eval`` com
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,6 @@ from crossllm.evaluation.common import joint_range, select_indices
 from crossllm.evaluation.judge import SampleContext
 from crossllm.evaluation.metrics import normalize_text
 from crossllm.evaluation.retention import generate_unsplit
-from crossllm.evaluation.plots import plot_hand_paths
 from crossllm.evaluation.signals_eval import make_judge, run_signal
 
 
@@ -91,6 +91,11 @@ def _showcase(model, task, per_signal: int, split: str, checkpoint: str | None, 
                 per_action.setdefault(sample.action, i)
             run = run_signal(model, task, "execute", split, sorted(per_action.values()), 16, language=False,
                              progress=False)
+            # matplotlib keeps a font cache in ~/.config/matplotlib unless told otherwise; training
+            # writes nothing outside its --out and cache (tests/test_security.py)
+            os.environ.setdefault("MPLCONFIGDIR", str(out_dir / ".matplotlib"))
+            from crossllm.evaluation.plots import plot_hand_paths
+
             picture = plot_hand_paths(run, samples, judge, out_dir / "showcase_hand_paths.png")
             lines.append(f"picture (the hand over the table, one execute sample per action): {picture}")
     where = checkpoint or "RUN_DIR/final"

@@ -1,6 +1,6 @@
 """Words the training never showed: does execute still do the commanded action?
 
-Each entry of a vocabulary file (``configs/vocabulary/unseen.yaml``) replaces one word of the
+Each entry of a vocabulary file (``crossllm/evaluation/unseen_words.yaml``) replaces one word of the
 canonical command: a colour ("push crimson") or the verb ("nudge forward red"), the other word
 kept. The trajectory is judged against the sample's own action, so a model that understands
 "crimson" as red picks the red cube. The file's ``control`` words are made up: no LLM knows
@@ -18,7 +18,7 @@ from crossllm.evaluation.common import EvaluationError
 from crossllm.evaluation.signals_eval import judge_metrics, run_signal
 from crossllm.tasks.signals import SIGNAL_PROMPTS
 
-DEFAULT_VOCABULARY = Path(__file__).resolve().parents[2] / "configs" / "vocabulary" / "unseen.yaml"
+DEFAULT_VOCABULARY = Path(__file__).with_name("unseen_words.yaml")
 
 
 def load_vocabulary(path: str | Path | None = None) -> dict:
