@@ -148,7 +148,7 @@ def test_two_process_ddp_reproduces_one_process(tiny_dir, tmp_path):
     for ck in [*ckpts.iterdir(), tmp_path / "ddp" / "final"]:
         verify(ck)
         listed = set(json.loads((ck / MANIFEST_NAME).read_text())) | {MANIFEST_NAME}
-        assert {p.name for p in ck.iterdir()} == listed
+        assert {p.name for p in ck.iterdir()} == listed | {"README.md"}  # the card is not in the manifest
     lines = (tmp_path / "ddp" / "metrics.jsonl").read_text().splitlines()
     assert sum("signal" in json.loads(x) for x in lines) == 8  # one writer
 

@@ -102,7 +102,7 @@ def test_lora_checkpoint_round_trip_is_bit_exact_and_peft_loadable(method, tiny_
             p.add_(0.01)
     out = m.save_pretrained(tmp_path / "ckpt")
     files = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())
-    assert files == ["crossllm_config.json", "lora/adapter_config.json", "lora/adapter_model.safetensors",
+    assert files == ["README.md", "crossllm_config.json", "lora/adapter_config.json", "lora/adapter_model.safetensors",
                      "manifest.json", "model.safetensors"]
     # adapter-only: nothing of the frozen LLM is written
     n_trainable = sum(p.numel() for p in m.parameters() if p.requires_grad)

@@ -27,6 +27,23 @@ def _nrmse(pred: np.ndarray, gold: np.ndarray, span: float) -> float:
     return float(100 * np.sqrt(np.mean((pred[1:n] - gold[1:n]) ** 2)) / span)
 
 
+def _draw_hand_paths(run, samples, judge, out_dir: Path) -> Path:
+    """The picture, with matplotlib's font cache under ``out_dir`` while it is drawn: unless
+    told otherwise matplotlib keeps it in ~/.config/matplotlib, and training writes nothing
+    outside its --out and cache (tests/test_security.py). The variable is set only for the
+    call, so later subprocesses do not inherit it."""
+    own = "MPLCONFIGDIR" not in os.environ
+    if own:
+        os.environ["MPLCONFIGDIR"] = str(out_dir / ".matplotlib")
+    try:
+        from crossllm.evaluation.plots import plot_hand_paths
+
+        return plot_hand_paths(run, samples, judge, out_dir / "showcase_hand_paths.png")
+    finally:
+        if own:
+            os.environ.pop("MPLCONFIGDIR", None)
+
+
 def showcase(model, task, per_signal: int = 2, split: str = "test", checkpoint: str | None = None,
              out_dir: str | Path | None = None) -> str:
     """A Markdown table (signal, prompt, output, target, right?, NRMSE % of the trajectory) and
@@ -91,12 +108,7 @@ def _showcase(model, task, per_signal: int, split: str, checkpoint: str | None, 
                 per_action.setdefault(sample.action, i)
             run = run_signal(model, task, "execute", split, sorted(per_action.values()), 16, language=False,
                              progress=False)
-            # matplotlib keeps a font cache in ~/.config/matplotlib unless told otherwise; training
-            # writes nothing outside its --out and cache (tests/test_security.py)
-            os.environ.setdefault("MPLCONFIGDIR", str(out_dir / ".matplotlib"))
-            from crossllm.evaluation.plots import plot_hand_paths
-
-            picture = plot_hand_paths(run, samples, judge, out_dir / "showcase_hand_paths.png")
+            picture = _draw_hand_paths(run, samples, judge, out_dir)
             lines.append(f"picture (the hand over the table, one execute sample per action): {picture}")
     where = checkpoint or "RUN_DIR/final"
     lines.append(f"full report: crossllm eval --checkpoint {where} --robustness")
