@@ -50,13 +50,14 @@ class _MLPChunk(nn.Module):
         return torch.tanh(torch.atanh(first_joints.clamp(-0.999, 0.999))[:, None] + delta[:, :steps])
 
 
-def run(dataset, decoder_name: str, context: str, steps: int, lr: float, seed: int, slots: int = 0, pointer_weight: float = 0.1) -> dict:
+def run(dataset, decoder_name: str, context: str, steps: int, lr: float, seed: int, slots: int = 0,
+        pointer_weight: float = 0.1, reader: bool = False, verb_bottleneck: bool = False) -> dict:
     from crossllm.action import ActionDecoder
     from crossllm.chunk import ChunkDecoder
     from crossllm.data.normalize import fit_normalizers
     from crossllm.evaluation.judge import ACTION_CODES, SampleContext
     from crossllm.evaluation.signals_eval import make_judge
-    from crossllm.tasks.base import masked_mse
+    from crossllm.tasks.base import masked_mse, readout_losses
     from crossllm.tasks.signals import signal_action
 
     torch.manual_seed(seed)
@@ -68,6 +69,7 @@ def run(dataset, decoder_name: str, context: str, steps: int, lr: float, seed: i
     verbs = sorted({s.verb for s in dataset.samples})
     colours = sorted({s.colour for s in dataset.samples})
     width = len(ACTION_CODES) if context == "oracle" else len(verbs) + len(colours)
+    palette = sorted({c for s in dataset.samples for c in s.arrangement})
 
     def contexts(samples) -> torch.Tensor:
         c = torch.zeros(len(samples), width)
@@ -79,7 +81,9 @@ def run(dataset, decoder_name: str, context: str, steps: int, lr: float, seed: i
         return c
 
     decoder = {"lstm": lambda: ActionDecoder(width, 30, 10), "mlp": lambda: _MLPChunk(width),
-               "chunk": lambda: ChunkDecoder(width, 30, 10, HORIZON, slots=slots)}[decoder_name]()
+               "chunk": lambda: ChunkDecoder(width, 30, 10, HORIZON, slots=slots,
+                                             colours=len(palette) if reader else 0,
+                                             verbs=len(verbs) if verb_bottleneck else 0)}[decoder_name]()
     opt = torch.optim.AdamW(decoder.parameters(), lr=lr, weight_decay=0.0)
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: min(1, (s + 1) / 50) * 0.5 * (1 + math.cos(math.pi * min(s, steps) / steps)))
@@ -91,9 +95,14 @@ def run(dataset, decoder_name: str, context: str, steps: int, lr: float, seed: i
         args = (contexts(batch), action.first_joints, action.decoder_vision, action.output_steps,
                 action.out_lengths - 1)
         if slots:  # the pointer learns which cube position the demonstration moved
-            pred, pointer = decoder(*args, return_pointer=True)
-            where = torch.tensor([s.position_index for s in batch])
-            loss = masked_mse(pred, target, action.output_mask[:, 1:]) + pointer_weight * F.cross_entropy(pointer, where)
+            pred, readout = decoder(*args, return_readout=True)
+            supervised = SimpleNamespace(  # the targets NicoTask.batch gives the real model
+                pointer_target=torch.tensor([s.position_index for s in batch]),
+                scene_target=torch.tensor([[palette.index(c) for c in s.arrangement] for s in batch]),
+                verb_target=torch.tensor([verbs.index(s.verb) for s in batch]))
+            loss = masked_mse(pred, target, action.output_mask[:, 1:])
+            for _, part in readout_losses(readout, supervised):
+                loss = loss + pointer_weight * part
         else:
             loss = masked_mse(decoder(*args), target, action.output_mask[:, 1:])
         opt.zero_grad()
@@ -115,9 +124,12 @@ def run(dataset, decoder_name: str, context: str, steps: int, lr: float, seed: i
             traj = torch.cat([action.first_joints[:, None], pred], 1).numpy()
             verdicts += [judge.judge(norms["joints"].inverse(row), SampleContext(s.action)) for row, s in zip(traj, batch)]
     share = lambda k: float(np.mean([getattr(v, k) for v in verdicts]))  # noqa: E731
-    return {"decoder": decoder_name, "slots": slots, "pointer_weight": pointer_weight if slots else None, "context": context, "steps": steps, "lr": lr, "seed": seed, "n": len(test),
+    return {"decoder": decoder_name, "slots": slots, "reader": reader, "verbs": verb_bottleneck, "split": dataset.meta.get("split_scheme"), "pointer_weight": pointer_weight if slots else None, "context": context, "steps": steps, "lr": lr, "seed": seed, "n": len(test),
             "action_ok": share("action_ok"), "successful": share("successful"), "perfect": share("perfect"),
-            "final_loss": float(loss.detach()), "train_s": round(train_s, 1)}
+            "final_loss": float(loss.detach()), "train_s": round(train_s, 1),
+            "successful_by_action": {code: round(float(np.mean([v.successful for v, s in zip(verdicts, test)
+                                                               if s.action == code])), 3)
+                                     for code in sorted({s.action for s in test})}}
 
 
 def main() -> None:
@@ -127,19 +139,28 @@ def main() -> None:
     ap.add_argument("--steps", type=int, action="append", default=None)
     ap.add_argument("--lr", type=float, default=3e-3, help="the recipe's 3e-4 x its decoder lr_scale 10")
     ap.add_argument("--slots", type=int, default=0, help="chunk decoder: point at one of this many scene slots (0: none)")
-    ap.add_argument("--pointer-weight", type=float, default=0.1, help="the pointer's cross-entropy weight (with --slots)")
+    ap.add_argument("--pointer-weight", type=float, default=0.1, help="the weight of each readout cross-entropy (pointer, reader, verb)")
+    ap.add_argument("--reader", action="store_true",
+                    help="chunk decoder with --slots: point by the colour read at each slot (the arrangement supervises it)")
+    ap.add_argument("--verbs", action="store_true",
+                    help="chunk decoder: read the command only as one of the verbs (the verb supervises it)")
+    ap.add_argument("--split", choices=("published", "compositional"), default="published")
     ap.add_argument("--seed", type=int, action="append", default=None)
     ap.add_argument("--json", default="benchmarks/results/scene_decoder.jsonl", help="append one JSON line per run")
     args = ap.parse_args()
     dataset, root = load_data()
+    if args.split != "published":
+        from crossllm.data.splits import apply_split_scheme
+        dataset = apply_split_scheme(dataset, args.split, None)
     for name in args.decoder or ["chunk"]:
         for context in args.context or ["command"]:
             for steps in args.steps or [300]:
                 for seed in args.seed or [0]:
-                    row = {**run(dataset, name, context, steps, args.lr, seed, args.slots, args.pointer_weight), "data": root, "machine": machine()}
+                    row = {**run(dataset, name, context, steps, args.lr, seed, args.slots, args.pointer_weight, args.reader, args.verbs), "data": root, "machine": machine()}
                     print(f"{name:5s} {context:7s} steps {steps:4d} seed {seed}: action ok {row['action_ok']:.3f} "
                           f"successful {row['successful']:.3f} perfect {row['perfect']:.3f} "
                           f"loss {row['final_loss']:.4f} ({row['train_s']:.0f} s)", flush=True)
+                    print("  successful by action:", row["successful_by_action"])
                     if args.json:
                         with open(args.json, "a") as f:
                             f.write(json.dumps(row) + "\n")

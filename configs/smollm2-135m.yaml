@@ -17,6 +17,15 @@ model:
     # moved, train.pointer_weight) and reads the scene only through that pointer: the motion of
     # one cube, never a blend of two, and unseen (verb, colour) pairs compose (docs/recipe.md)
     chunk_slots: 3
+    # the pointer matches the command's colour to the colour a linear reader sees at each of
+    # the 3 positions (one key map for every position, trained on the cube arrangement), and
+    # the chunk reads the command only as one of the 4 verbs: what the colour says reaches the
+    # motion through the pointer only, and unseen (colour, position) pairs compose (docs/recipe.md)
+    chunk_colours: 6
+    chunk_verbs: 4
+    # describe reads the colour the same reader sees where the joints went, as one CMT token;
+    # the action encoder reads the joints only (crossllm/scene_token.py)
+    scene_token: true
   cmt:
     # W·(x(action) − x(no action)): translate's at-rest input leaves the LLM exactly itself
     # (retention by construction), and no action-independent soft prompt can be learned

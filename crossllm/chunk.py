@@ -15,9 +15,21 @@ Policy's action chunks, added to the first joints before the tanh (joints stay i
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+
+
+@dataclass
+class ChunkReadout:
+    """What a chunk decoder read, as logits for the task's losses (None where it has no such part)."""
+
+    pointer: Tensor | None  # (B, slots): which thing of the scene the command names
+    scene: Tensor | None  # (B, slots, colours): the colour read at each slot
+    verb: Tensor | None  # (B, verbs): which motion the command names
+    moved: Tensor | None = None  # (B, slots): which position the observed action moved (SceneToken)
 
 
 class ChunkDecoder(nn.Module):
@@ -25,7 +37,7 @@ class ChunkDecoder(nn.Module):
     interface of :class:`crossllm.action.ActionDecoder`; reads ``vision[:, 0]`` only."""
 
     def __init__(self, context_size: int, vision_dim: int, joint_dim: int, horizon: int, hidden: int = 512,
-                 film: int = 256, command_size: int = 0, slots: int = 0):
+                 film: int = 256, command_size: int = 0, slots: int = 0, colours: int = 0, verbs: int = 0):
         super().__init__()
         self.horizon, self.joint_dim = horizon, joint_dim
         self.command = nn.Linear(context_size, film)
@@ -35,11 +47,20 @@ class ChunkDecoder(nn.Module):
             self.register_buffer("command_std", torch.ones(command_size))
         # the scene through one hidden layer: the colour at each position is nearly linear in
         # the visual features, but one layer more found the command's cube in fewer steps
-        self.scene = nn.Sequential(nn.Linear(vision_dim + joint_dim, film), nn.GELU(), nn.Linear(film, film))
+        if not (slots and colours):
+            self.scene = nn.Sequential(nn.Linear(vision_dim + joint_dim, film), nn.GELU(), nn.Linear(film, film))
         if slots:  # a pointer at one of `slots` things in the scene (why: see _point)
-            self.slot_keys = nn.Linear(film, slots * film)
+            if colours:  # ... matching the command to the colour read at each slot
+                self.reader = nn.Linear(vision_dim, slots * colours)
+                self.pose = nn.Linear(joint_dim, film)  # the arm's start: no colour in it
+                self.slot_keys = nn.Linear(colours, film)
+            else:
+                self.slot_keys = nn.Linear(film, slots * film)
             self.slot_query = nn.Linear(film, film)
             self.slot_values = nn.Parameter(torch.randn(slots, film))
+        if verbs:  # the chunk reads the command only as which of `verbs` motions it names (why: forward)
+            self.verb_head = nn.Linear(film, verbs)
+            self.verb_values = nn.Parameter(torch.randn(verbs, film))
         self.hidden = nn.Linear(3 * film, hidden)
         self.out = nn.Linear(hidden, (horizon - 1) * joint_dim)
 
@@ -53,18 +74,33 @@ class ChunkDecoder(nn.Module):
         self.command_mean.copy_(features.mean(0))
         self.command_std.copy_(features.std(0).clamp(min=1e-3 * float(features.std(0).max()) + 1e-8))
 
-    def _point(self, c: Tensor, e: Tensor) -> tuple[Tensor, Tensor]:
+    def read_scene(self, vision0: Tensor) -> Tensor:
+        """(B, V) first-frame vision -> (B, slots, colours) logits of the colour at each slot."""
+        return self.reader(vision0).view(len(vision0), self.slot_values.shape[0], -1)
+
+    def _point(self, c: Tensor, e: Tensor, scene: Tensor | None) -> tuple[Tensor, Tensor]:
         """Which thing of the scene the command names, as a learned embedding of that slot.
         Without it the decoder blends the motions of two cubes in proportion to how sure it
-        is of the colours; a softmax over slots saturates, and the blend goes."""
-        keys = self.slot_keys(e).view(e.shape[0], -1, e.shape[-1])  # (B, S, film)
+        is of the colours; a softmax over slots saturates, and the blend goes.
+
+        With a reader, a slot's key is its colour only, one map for every slot: "the named
+        colour is here" then means the same at every position, and a colour the training
+        data never asked for at a position is found there too. Keys read from the scene
+        embedding ``e`` learn which colours the training commands named at each position
+        instead (compositional split: 0.2 % action right, docs/results.md). The reader is
+        trained by its own loss (train.scene_weight, the arrangement of the cubes); the
+        pointer's gradient does not reach it, so it cannot learn that prior either."""
+        if scene is not None:
+            keys = self.slot_keys(torch.softmax(scene.detach().float(), -1).to(c.dtype))  # (B, S, film)
+        else:
+            keys = self.slot_keys(e).view(e.shape[0], -1, e.shape[-1])  # (B, S, film)
         score = torch.einsum("bf,bsf->bs", self.slot_query(c), keys) / keys.shape[-1] ** 0.5
         return torch.softmax(score, -1) @ self.slot_values.to(c.dtype), score
 
     def forward(self, context: Tensor, first_joints: Tensor, vision: Tensor, steps: int,
                 lengths: Tensor | None = None, command: Tensor | None = None,
-                return_pointer: bool = False) -> Tensor | tuple[Tensor, Tensor | None]:
-        """``return_pointer``: also the pointer's logits over the scene slots (None without)."""
+                return_readout: bool = False) -> Tensor | tuple[Tensor, ChunkReadout]:
+        """``return_readout``: also what the decoder read (:class:`ChunkReadout`)."""
         if steps > self.horizon - 1:
             raise ValueError(f"the chunk decoder predicts {self.horizon - 1} steps after the first "
                              f"(action.horizon = {self.horizon}), {steps} were asked for")
@@ -73,12 +109,25 @@ class ChunkDecoder(nn.Module):
             if command is None:
                 raise ValueError("this chunk decoder reads the command's state: pass command=")
             c = c + self.words(((command - self.command_mean) / self.command_std).to(c.dtype))
-        e = self.scene(torch.cat([vision[:, 0], first_joints], -1).to(c.dtype))
-        pointer = None
+        pointer = scene = e = None
+        if hasattr(self, "reader"):
+            scene = self.read_scene(vision[:, 0].to(c.dtype))
+        else:
+            e = self.scene(torch.cat([vision[:, 0], first_joints], -1).to(c.dtype))
         if hasattr(self, "slot_keys"):  # the scene reaches the chunk only through the pointer
-            e, pointer = self._point(c, e)
+            e, pointer = self._point(c, e, scene)
+            if scene is not None:
+                e = e + self.pose(first_joints.to(c.dtype))
+        verb = None
+        if hasattr(self, "verb_head"):
+            # the motion, not the words: the command also names the colour, and a chunk that
+            # reads it learns each colour's positions in training (compositional split: 4.2 %
+            # successful with the pointer right for 100 %, 91.7 % through this bottleneck;
+            # benchmarks/scene_decoder.py). The pointer has taken what the colour says.
+            verb = self.verb_head(c)
+            c = torch.softmax(verb.detach(), -1) @ self.verb_values.to(c.dtype)
         h = F.gelu(self.hidden(torch.cat([c, e, c * e], -1)))
         delta = self.out(h).view(-1, self.horizon - 1, self.joint_dim)[:, :steps]
         start = torch.atanh(first_joints.clamp(-0.999, 0.999)).to(delta.dtype)
         joints = torch.tanh(start[:, None] + delta)
-        return (joints, pointer) if return_pointer else joints
+        return (joints, ChunkReadout(pointer, scene, verb)) if return_readout else joints

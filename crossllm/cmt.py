@@ -48,6 +48,8 @@ class ActionMemory:
     # the memory of the "no action" input (rest pose, no vision) of the same lengths: with it
     # the CMT writes W·(x(action) − x(no action)) (cmt.null_baseline)
     baseline: "ActionMemory | None" = None
+    # (B, slots) which scene position the observed action moved (model.action.scene_token)
+    moved: Tensor | None = None
 
     def expand(self, batch: int) -> "ActionMemory":
         """Repeat each sample for beams / sampled continuations (HF expands the batch in place)."""
@@ -64,7 +66,8 @@ class ActionMemory:
             index = torch.arange(b, device=self.mask.device).repeat_interleave(batch // b)
         pick = lambda t: t.index_select(0, index)  # noqa: E731
         return ActionMemory([pick(k) for k in self.keys], [pick(v) for v in self.values], pick(self.mask),
-                            None if self.baseline is None else self.baseline.select(index))
+                            None if self.baseline is None else self.baseline.select(index),
+                            None if self.moved is None else pick(self.moved))
 
 
 class CrossAttentionLayer(nn.Module):

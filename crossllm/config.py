@@ -149,6 +149,10 @@ class TrainConfig:
     # weight of the chunk decoder's pointer cross-entropy (model.action.chunk_slots > 0): which
     # scene position the commanded action manipulates
     pointer_weight: float = 0.1
+    # ... of its scene reader's (model.action.chunk_colours > 0): the colour at each position
+    scene_weight: float = 0.1
+    # ... of its verb bottleneck's (model.action.chunk_verbs > 0): which motion the command names
+    verb_weight: float = 0.1
     eval_every: float = 0.0  # in epochs; 0: only at the end
     probe_size: int = 16  # test samples of the action-pathway probe run at each eval (0: off; crossllm.diagnostics)
     save_every: float = 0.0  # in epochs; 0: only at the end
@@ -174,7 +178,8 @@ class TrainConfig:
         _check(self.loss in ("mixed", "decoder", "h_vector"),
                f"train.loss must be mixed, decoder or h_vector, got {self.loss!r}")
         _check(self.alpha >= 0 and self.beta >= 0, "train.alpha and train.beta must be >= 0")
-        _check(self.pointer_weight >= 0, f"train.pointer_weight must be >= 0, got {self.pointer_weight}")
+        for key in ("pointer_weight", "scene_weight", "verb_weight"):
+            _check(getattr(self, key) >= 0, f"train.{key} must be >= 0, got {getattr(self, key)}")
         _check(self.keep_last >= 1, "train.keep_last must be >= 1")
         _check(self.mixed_precision in ("no", "bf16", "fp16"), "train.mixed_precision must be no, bf16 or fp16")
         _check(self.warmup_steps >= 0, f"train.warmup_steps must be >= 0, got {self.warmup_steps}")

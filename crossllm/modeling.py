@@ -17,6 +17,7 @@ import torch
 from torch import Tensor, nn
 
 from .action import ActionBatch
+from .chunk import ChunkReadout
 from .action_io import Normalizers, make_action_batch
 from .adapters import adapter_for
 from .adapters.budgets import take_budgets
@@ -45,7 +46,7 @@ class CrossOutput:
     joints: Tensor | None  # (B, T-1, J) predicted joints at steps 1..T-1
     logits: Tensor | None  # (B, L, V); with ``logits="labelled"``: (N, V), one row per label
     logit_labels: Tensor | None = None  # (N,) the labels of those rows
-    pointer_logits: Tensor | None = None  # (B, slots): the chunk decoder's pointer at the scene
+    readout: ChunkReadout | None = None  # the chunk decoder's pointer, scene and verb logits
 
 
 class CrossModel(nn.Module):

@@ -58,6 +58,17 @@ class ActionConfig:
     # decoder points at one of them, supervised by the position the demonstration manipulated
     # (train.pointer_weight), and reads the scene through that pointer only (docs/recipe.md)
     chunk_slots: int = 0
+    # > 0 (with chunk_slots): the pointer matches the command to the colour read at each slot,
+    # one of this many colours (CLANT: 6), supervised by the cube arrangement
+    # (train.scene_weight); the colour is read, not bound to a position (docs/recipe.md)
+    chunk_colours: int = 0
+    # > 0: the chunk reads the command only as one of this many motions (CLANT: 4 verbs),
+    # supervised by the verb (train.verb_weight), so that it cannot bind colours to motions
+    chunk_verbs: int = 0
+    # the action encoder reads the joints only, and the CMT one more token: the colour the
+    # chunk decoder's reader sees where the observed joints went (crossllm/scene_token.py);
+    # describe then names colours at positions training never showed them (docs/recipe.md)
+    scene_token: bool = False
 
     def output_horizon(self) -> int:
         return self.max_steps if self.horizon is None else self.horizon
@@ -74,8 +85,15 @@ class ActionConfig:
         check(self.decoder in ACTION_DECODERS,
               f"action.decoder must be one of {', '.join(ACTION_DECODERS)}, got {self.decoder!r}")
         check(self.chunk_hidden >= 1, f"action.chunk_hidden must be >= 1, got {self.chunk_hidden}")
-        check(isinstance(self.chunk_slots, int) and self.chunk_slots >= 0,
-              f"action.chunk_slots must be an integer >= 0, got {self.chunk_slots!r}")
+        for key in ("chunk_slots", "chunk_colours", "chunk_verbs"):
+            value = getattr(self, key)
+            check(isinstance(value, int) and not isinstance(value, bool) and value >= 0,
+                  f"action.{key} must be an integer >= 0, got {value!r}")
+        check(not self.chunk_colours or self.chunk_slots,
+              f"action.chunk_colours = {self.chunk_colours} needs action.chunk_slots > 0 (the slots it reads)")
+        check(not self.scene_token or (self.decoder == "chunk" and self.chunk_colours),
+              "action.scene_token needs action.decoder: chunk with action.chunk_slots and action.chunk_colours > 0 "
+              "(the token reads the chunk decoder's scene reader)")
         check(self.chunk_context in ("output", "change"),
               f"action.chunk_context must be output or change, got {self.chunk_context!r}")
 

@@ -230,7 +230,7 @@ def test_the_pointer_is_supervised_by_the_cube_the_demonstration_moved(tiny_dir)
                              "model.action.decoder=chunk", "model.action.chunk_slots=2"])
     _, _, task2 = build(few, dataset=dataset)
     right = [i for i, s in enumerate(train) if s.position_index == 2][:2]
-    with pytest.raises(ValueError, match="scene position 2, but model.action.chunk_slots is 2"):
+    with pytest.raises(ValueError, match=r"scene position 2 \(counting from 0\), but model.action.chunk_slots is 2"):
         task2.loss(task2.batch("execute", "train", right, None))
     with pytest.raises(ConfigError, match="action.chunk_slots must be an integer >= 0"):
         load_config(None, [f"model.llm={tiny_dir('llama')}", "model.action.chunk_slots=-1"])
@@ -241,8 +241,8 @@ def test_with_slots_the_scene_reaches_the_chunk_only_through_the_pointer():
     dec = ChunkDecoder(8, 30, 10, horizon=12, slots=3)
     ctx, j0 = torch.randn(4, 8), torch.rand(4, 10) * 2 - 1
     v, other = torch.randn(4, 12, 30), torch.randn(4, 12, 30)
-    out, pointer = dec(ctx, j0, v, 11, return_pointer=True)
-    assert pointer.shape == (4, 3)
+    out, readout = dec(ctx, j0, v, 11, return_readout=True)
+    assert readout.pointer.shape == (4, 3) and readout.scene is None and readout.verb is None
     assert not torch.allclose(dec(ctx, j0, other, 11), out)  # another scene: another cube
     with torch.no_grad():  # a pointer blind to the scene: the chunk is too
         dec.slot_keys.weight.zero_()

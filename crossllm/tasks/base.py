@@ -32,6 +32,28 @@ def register_task(name: str):
     return deco
 
 
+# the chunk decoder's readout parts: what supervises each, and the config key that sizes it
+_READOUT = {"pointer": ("pointer_target", "chunk_slots", "a sample manipulates scene position"),
+            "scene": ("scene_target", "chunk_colours", "a scene shows colour"),
+            "verb": ("verb_target", "chunk_verbs", "a command names motion"),
+            "moved": ("moved_target", "chunk_slots", "an observed action moves scene position")}
+
+
+def readout_losses(readout, batch: "SignalBatch") -> list[tuple[str, Tensor]]:
+    """Cross-entropy of each part of the chunk decoder's readout that the batch supervises."""
+    out = []
+    for name, (field_name, key, what) in _READOUT.items():
+        logits, target = getattr(readout, name, None), getattr(batch, field_name)
+        if logits is None or target is None:
+            continue
+        target = target.to(logits.device)
+        if int(target.max()) >= logits.shape[-1]:
+            raise ValueError(f"{what} {int(target.max())} (counting from 0), but model.action.{key} is "
+                             f"{logits.shape[-1]}: raise it to the data set's count")
+        out.append((name, F.cross_entropy(logits.flatten(0, -2).float(), target.flatten())))
+    return out
+
+
 @dataclass
 class SignalBatch:
     """Everything one training/evaluation step needs for one mode signal."""
@@ -46,6 +68,9 @@ class SignalBatch:
     references: list[str] | None = None  # e.g. reference translations, for evaluation only
     hidden_targets: list[str] | None = None  # "mse_text": texts whose frozen states are the target
     pointer_target: Tensor | None = None  # (B,) the scene position the action manipulates
+    scene_target: Tensor | None = None  # (B, slots) the colour index at each scene position
+    verb_target: Tensor | None = None  # (B,) which motion the command names
+    moved_target: Tensor | None = None  # (B,) the position the observed (input) action moved
 
     @property
     def action_mask(self) -> Tensor:
@@ -113,14 +138,9 @@ class Task(ABC):
         l_act = masked_mse(out.joints, batch.action_target.to(out.joints.device), batch.action_mask.to(out.joints.device))
         total = tc.alpha * l_lang + tc.beta * l_act
         logs = {"language": float(l_lang.detach()), "action": float(l_act.detach())}
-        if out.pointer_logits is not None and batch.pointer_target is not None:
-            target = batch.pointer_target.to(out.pointer_logits.device)
-            if int(target.max()) >= out.pointer_logits.shape[-1]:
-                raise ValueError(f"a sample manipulates scene position {int(target.max())}, but "
-                                 f"model.action.chunk_slots is {out.pointer_logits.shape[-1]}: raise it")
-            l_ptr = F.cross_entropy(out.pointer_logits.float(), target)
-            total = total + tc.pointer_weight * l_ptr
-            logs["pointer"] = float(l_ptr.detach())
+        for name, l_part in readout_losses(out.readout, batch):
+            total = total + getattr(tc, f"{'pointer' if name == 'moved' else name}_weight") * l_part
+            logs[name] = float(l_part.detach())
         return total, {"loss": float(total.detach()), **logs}
 
     def _hidden_text_mse(self, hidden: Tensor, mask: Tensor, texts: list[str], lower_fn) -> Tensor:

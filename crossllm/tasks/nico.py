@@ -52,9 +52,25 @@ class NicoTask(Task):
               variant: int | None = None) -> SignalBatch:
         batch = self._batch(signal, split, indices, rng, variant)
         whole = ("execute", "repeat_action") + (("describe",) if self.cfg.task.describe_action == "trajectory" else ())
-        if signal in whole:  # the decoder draws the demonstration: which cube it moved
-            batch.pointer_target = torch.tensor([self.samples(split)[i].position_index for i in indices])
+        if signal in whole:  # the decoder draws the demonstration: which cube it moved, how
+            samples = [self.samples(split)[i] for i in indices]
+            batch.pointer_target = torch.tensor([s.position_index for s in samples])
+            batch.verb_target = torch.tensor([self._vocabulary()[1].index(s.verb) for s in samples])
+        if signal in ("describe", "repeat_action"):  # the action it observes moved this cube
+            batch.moved_target = torch.tensor([self.samples(split)[i].position_index for i in indices])
+        if signal in whole + ("describe",):  # the scene: the colour at each position
+            palette = self._vocabulary()[0]
+            batch.scene_target = torch.tensor([[palette.index(c) for c in self.samples(split)[i].arrangement]
+                                               for i in indices])
         return batch
+
+    def _vocabulary(self) -> tuple[list[str], list[str]]:
+        """The data set's colours and verbs, sorted: the indices the scene reader and the verb
+        bottleneck are trained on (inference never needs the names)."""
+        if not hasattr(self, "_words"):
+            every = [s for split in ("train", "test") for s in self.samples(split)]
+            self._words = (sorted({c for s in every for c in s.arrangement}), sorted({s.verb for s in every}))
+        return self._words
 
     def _rephrased(self, description: str, rng: torch.Generator) -> str:
         """``description`` in a random training phrasing, for ``task.phrasing_share`` of prompts."""

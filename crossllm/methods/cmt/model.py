@@ -2,6 +2,7 @@
 stacks, plus the LSTM action encoder/decoder (CrossT5). The LLM itself is untouched."""
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from collections import OrderedDict
 from contextlib import contextmanager
@@ -12,8 +13,10 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from ...action import ActionBatch, ActionEncoder, build_action_decoder
+from ...chunk import ChunkReadout
 from ...cmt import ActionMemory, CrossmodalTransformer
 from ...modeling import CrossModel, CrossOutput, generate_in_chunks
+from ...scene_token import SceneToken
 from ...text import IGNORE, TextBatch
 
 
@@ -88,6 +91,9 @@ class CMTModel(CrossModel):
         # through the CMT alone the command barely moves its pooled output (docs/recipe.md)
         self.action_decoder = build_action_decoder(self.cmt.width, a,
                                                    self.adapter.hidden_size if a.decoder == "chunk" else 0)
+        if a.scene_token:  # the colour of the moved cube as one more memory token (crossllm/scene_token.py)
+            self.scene_token = SceneToken(a.vision_dim, a.joint_dim, a.chunk_slots, a.chunk_colours,
+                                          self.action_encoder.output_size)
 
     def command_state(self, low: Tensor, prompt_mask: Tensor) -> Tensor:
         """(B, hidden): the frozen states at the split of each prompt's last token (through
@@ -143,18 +149,28 @@ class CMTModel(CrossModel):
             memo.popitem(last=False)  # least recently used first
         return memory
 
+    def _encode(self, features: Tensor, lengths: Tensor, mask: Tensor) -> ActionMemory:
+        if not hasattr(self, "scene_token"):
+            return self.cmt.memory(self.action_encoder(features, lengths), mask)
+        states = self.action_encoder(self.scene_token.blind(features), lengths)
+        scene = self.action_decoder.read_scene(features[:, 0, :self.config.action.vision_dim])
+        token, moved = self.scene_token(features, lengths, scene)
+        memory = self.cmt.memory(torch.cat([states, token[:, None].to(states.dtype)], 1),
+                                 F.pad(mask.bool(), (0, 1), value=True))
+        memory.moved = moved
+        return memory
+
     def _action_memory(self, action: ActionBatch) -> ActionMemory:
         if not self.config.cmt.null_baseline:
-            return self.cmt.memory(self.action_encoder(action.features, action.lengths), action.mask)
+            return self._encode(action.features, action.lengths, action.mask)
         # the baseline: the "no action" input of each length in the batch, one row per length,
         # encoded in the same call as the batch (an LSTM call is a chain of sequential steps
         # whatever its rows, so a second call would cost as much again)
         lengths, row = torch.unique(action.lengths, return_inverse=True)
         rest = self.rest_action(len(lengths), steps=int(action.features.shape[1]), lengths=lengths)
         b = len(action)
-        both = self.cmt.memory(self.action_encoder(torch.cat([action.features, rest.features]),
-                                                   torch.cat([action.lengths, rest.lengths])),
-                               torch.cat([action.mask, rest.mask]))
+        both = self._encode(torch.cat([action.features, rest.features]), torch.cat([action.lengths, rest.lengths]),
+                            torch.cat([action.mask, rest.mask]))
         memory = both.select(torch.arange(b, device=row.device))
         memory.baseline = both.select(row + b)
         return memory
@@ -169,16 +185,18 @@ class CMTModel(CrossModel):
         hidden, h = self.cmt(low, self.positions(text.attention_mask), memory, text.attention_mask, change=change)
         w = text.prompt_mask.unsqueeze(-1).to(h.dtype)
         pooled = (h * w).sum(1) / w.sum(1).clamp(min=1.0)
-        traj = pointer = None
+        traj = readout = None
         if joints:
             extra = {"command": self.command_state(low, text.prompt_mask)} \
                 if hasattr(self.action_decoder, "words") else {}
             if hasattr(self.action_decoder, "slot_keys"):
-                extra["return_pointer"] = True
+                extra["return_readout"] = True
             traj = self.action_decoder(pooled, action.first_joints, action.decoder_vision, action.output_steps,
                                        action.out_lengths - 1, **extra)
-            if "return_pointer" in extra:
-                traj, pointer = traj
+            if "return_readout" in extra:
+                traj, readout = traj
+            if memory.moved is not None:
+                readout = dataclasses.replace(readout or ChunkReadout(None, None, None), moved=memory.moved)
         out_logits = None
         if logits and self.is_encoder_decoder and text.labels is not None:
             # the decoder inputs HF would derive from the labels, without the loss HF would
@@ -187,14 +205,14 @@ class CMTModel(CrossModel):
             rows = text.labels != IGNORE if logits == "labelled" else None  # decoder position t predicts label t
             out_logits = self.adapter.upper_logits(hidden, text.attention_mask, decoder_input_ids=dec_ids, rows=rows)
             if rows is not None:
-                return CrossOutput(low, hidden, pooled, traj, out_logits, text.labels[rows], pointer)
+                return CrossOutput(low, hidden, pooled, traj, out_logits, text.labels[rows], readout)
         elif logits == "labelled" and text.labels is not None:  # position t predicts token t+1
             rows = F.pad(text.labels[:, 1:] != IGNORE, (0, 1), value=False)
             out_logits = self.adapter.upper_logits(hidden, text.attention_mask, rows=rows)
-            return CrossOutput(low, hidden, pooled, traj, out_logits, text.labels[:, 1:][rows[:, :-1]], pointer)
+            return CrossOutput(low, hidden, pooled, traj, out_logits, text.labels[:, 1:][rows[:, :-1]], readout)
         elif logits and not self.is_encoder_decoder:
             out_logits = self.adapter.upper_logits(hidden, text.attention_mask)
-        return CrossOutput(low, hidden, pooled, traj, out_logits, None, pointer)
+        return CrossOutput(low, hidden, pooled, traj, out_logits, None, readout)
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()

@@ -144,14 +144,14 @@ class EarlyFusionModel(LoRAMixin, CrossModel):
         hidden = states.gather(1, text_at[..., None].expand(-1, -1, states.shape[-1]))
         w = pool.unsqueeze(-1).to(states.dtype)
         pooled = self.pool_norm((states * w).sum(1) / w.sum(1).clamp(min=1.0))
-        traj = pointer = None
+        traj = readout = None
         if joints:
-            extra = {"return_pointer": True} if hasattr(self.action_decoder, "slot_keys") else {}
+            extra = {"return_readout": True} if hasattr(self.action_decoder, "slot_keys") else {}
             traj = self.action_decoder(pooled, action.first_joints, action.decoder_vision,
                                        action.output_steps, action.out_lengths - 1, **extra)
             if extra:
-                traj, pointer = traj
-        return CrossOutput(low, hidden, pooled, traj, out_logits, None, pointer)
+                traj, readout = traj
+        return CrossOutput(low, hidden, pooled, traj, out_logits, None, readout)
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
