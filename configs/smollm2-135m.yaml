@@ -56,8 +56,10 @@ train:
   batch_size: 16
   lr: 3.0e-4
   # W learns 10x faster (it must reach |W·x| ~ |h| ~ 176 per token); the action decoder 10x
-  # (execute: 3x gave 15.8 % perfect trajectories on seed 0, 10x 30.6 %); the action reader 2x (colour)
-  lr_scale: {cmt.residual: 10.0, action_decoder: 10.0, action_encoder: 2.0, cmt.action_in: 2.0}
+  # (execute: 3x gave 15.8 % perfect trajectories on seed 0, 10x 30.6 %); the action reader 2x (colour);
+  # the scene token 10x, as the decoder whose reader it shares (at 1x its "which cube moved" head
+  # was still at 0.70 nats of 1.10 after 830 steps: describe guessed the colour)
+  lr_scale: {cmt.residual: 10.0, action_decoder: 10.0, action_encoder: 2.0, cmt.action_in: 2.0, scene_token: 10.0}
   loss: mixed
   eval_every: 0
   save_every: 4
