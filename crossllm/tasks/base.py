@@ -43,7 +43,7 @@ def readout_losses(readout, batch: "SignalBatch") -> list[tuple[str, Tensor]]:
     """Cross-entropy of each part of the chunk decoder's readout that the batch supervises."""
     out = []
     for name, (field_name, key, what) in _READOUT.items():
-        logits, target = getattr(readout, name, None), getattr(batch, field_name)
+        logits, target = getattr(readout, name, None), getattr(batch, field_name, None)
         if logits is None or target is None:
             continue
         target = target.to(logits.device)
