@@ -29,7 +29,7 @@ from common import load_data, machine  # noqa: E402
 
 
 def run(dataset, context: str, steps: int, lr: float, seed: int = 0) -> dict:
-    from crossllm.action import ActionDecoder
+    from crossllm.action.lstm import ActionDecoder
     from crossllm.data.normalize import fit_normalizers
     from crossllm.evaluation.judge import ACTION_CODES, SampleContext
     from crossllm.evaluation.signals_eval import make_judge

@@ -25,7 +25,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import load_data, machine, matmul_rate, write_json  # noqa: E402
 
-from crossllm.schema import ActionConfig  # noqa: E402
+from crossllm.configuration.schema import ActionConfig  # noqa: E402
 
 VISION, JOINTS = ActionConfig.vision_dim, ActionConfig.joint_dim  # NICO's per-step features
 SETUPS = {"bptt": ("bptt", "autograd through the loop", "the hand-written backward"),
@@ -49,7 +49,7 @@ def one(decoder, attr: str, value: bool, lengths: torch.Tensor) -> tuple[float, 
 
 
 def main(argv: list[str] | None = None) -> dict:
-    from crossllm.action import ActionDecoder
+    from crossllm.action.lstm import ActionDecoder
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--compare", choices=sorted(SETUPS), default="bptt")

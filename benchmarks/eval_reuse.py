@@ -1,7 +1,7 @@
 """Time evaluation's translate signal with and without reusing the frozen lower stack's states.
 
 ``crossllm eval`` keeps, per token sequence, the states below the split that it has computed
-(``CrossModel.lower_states_reused``, ``crossllm/lower_memo.py``). The frozen reference's
+(``CrossModel.lower_states_reused``, ``crossllm/model/lower_memo.py``). The frozen reference's
 decoding hands its states to the split model's drafted check, and the check hands the prompts'
 states to the trajectory pass. This script runs the translate signal as ``crossllm eval
 --signals translate`` does on a first evaluation (the frozen LLM's translations decoded, not read
@@ -45,10 +45,10 @@ def main() -> None:
     import torch
 
     import crossllm.evaluation.retention as retention
-    from crossllm.checkpoint import read_meta
+    from crossllm.training.checkpoint import read_meta
     from crossllm.evaluation.checkpoints import run_config_of
     from crossllm.evaluation.runner import Evaluator, load_eval_dataset
-    from crossllm.factory import load_checkpoint
+    from crossllm.model.factory import load_checkpoint
 
     torch.set_grad_enabled(False)
     restore, compute = retention._restore_lower_states, retention._compute_lower_states

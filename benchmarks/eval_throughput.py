@@ -43,7 +43,7 @@ def run_mode(model, prompts: list[str], batched: bool, use_cache: bool, tokens: 
 
 def bench_model(name: str, path: str, dataset, args) -> list[dict]:
     from crossllm import CrossModel
-    from crossllm.config import TaskConfig
+    from crossllm.configuration.config import TaskConfig
     from crossllm.tasks.signals import translate_prompt
 
     model = CrossModel.from_pretrained(path, cmt={"residual_init": "random"}).to(args.device).eval()

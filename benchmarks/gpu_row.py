@@ -44,8 +44,8 @@ VARIANTS = {"fp32": ("no", False), "bf16": ("bf16", False), "bf16 + compile": ("
 
 
 def time_epochs(path: str, dataset, source: str, device: str, precision: str, compiled: bool, args) -> dict:
-    from crossllm.config import load_config
-    from crossllm.train import Trainer
+    from crossllm.configuration.config import load_config
+    from crossllm.training.train import Trainer
 
     with tempfile.TemporaryDirectory() as out:
         cfg = load_config(None, [f"model.llm={path}", f"train.batch_size={args.batch}", f"train.device={device}",

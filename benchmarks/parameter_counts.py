@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import argparse
 
-from crossllm.action import ActionDecoder, ActionEncoder
-from crossllm.cmt import CrossmodalTransformer
-from crossllm.config import ActionConfig, CMTConfig
+from crossllm.action.lstm import ActionDecoder, ActionEncoder
+from crossllm.model.cmt import CrossmodalTransformer
+from crossllm.configuration.config import ActionConfig, CMTConfig
 
 PAPER = {"cmt": 2_629_120, "action": 3_021_322}  # CrossT5 paper, t5-small, width 512
 

@@ -31,17 +31,17 @@ def main() -> None:
     args = ap.parse_args()
 
     from crossllm import load_config
-    from crossllm.action_io import Normalizers
+    from crossllm.action.io import Normalizers
     from crossllm.data import fit_normalizers
     from crossllm.evaluation.common import joint_range, select_indices
     from crossllm.evaluation.metrics import bleu2, exact_match, normalize_text
     from crossllm.evaluation.retention import generate_unsplit
     from crossllm.evaluation.sensitivity import command_sensitivity, text_sensitivity
     from crossllm.evaluation.signals_eval import action_metrics, run_signal
-    from crossllm.loading import load_llm
-    from crossllm.factory import build_model
+    from crossllm.model.loading import load_llm
+    from crossllm.model.factory import build_model
     from crossllm.data import load_dataset, resolve_data_root
-    from crossllm.train import Trainer
+    from crossllm.training.train import Trainer
 
     variants = args.variant or [""]
     base_cfg = load_config(args.config)

@@ -1,6 +1,6 @@
 """Which action decoder can learn execute from the scene alone? (no LLM; seconds to a minute)
 
-The scene protocol's execute inputs (``crossllm/scene.py``: the first frame only, an 85-step
+The scene protocol's execute inputs (``crossllm/action/scene.py``: the first frame only, an 85-step
 horizon, targets held at their final pose), CLANT's training split, batch 16, AdamW with
 warm-up 50 and a cosine decay; then the FK judge on all 360 test trajectories. The decoder's
 context stands in for the CMT's pooled output:
@@ -9,9 +9,9 @@ context stands in for the CMT's pooled output:
 - ``command``: one-hot verb and colour, what the command says. Which cube that is, the
   decoder must read from the first frame's vision (the conjunction execute needs).
 
-Decoders: ``lstm`` (PTAE's, ``crossllm.action.ActionDecoder``, each step reading the first
+Decoders: ``lstm`` (PTAE's, ``crossllm.action.lstm.ActionDecoder``, each step reading the first
 frame's vision), ``mlp`` (the whole chunk from ``[context, scene]``) and ``chunk``
-(``crossllm.chunk.ChunkDecoder``: the same with the command ⊙ scene product).
+(``crossllm.action.chunk.ChunkDecoder``: the same with the command ⊙ scene product).
 
     python benchmarks/scene_decoder.py --decoder lstm --context oracle
     python benchmarks/scene_decoder.py --decoder chunk --context command --steps 300 --steps 600
@@ -52,8 +52,8 @@ class _MLPChunk(nn.Module):
 
 def run(dataset, decoder_name: str, context: str, steps: int, lr: float, seed: int, slots: int = 0,
         pointer_weight: float = 0.1, reader: bool = False, verb_bottleneck: bool = False) -> dict:
-    from crossllm.action import ActionDecoder
-    from crossllm.chunk import ChunkDecoder
+    from crossllm.action.lstm import ActionDecoder
+    from crossllm.action.chunk import ChunkDecoder
     from crossllm.data.normalize import fit_normalizers
     from crossllm.evaluation.judge import ACTION_CODES, SampleContext
     from crossllm.evaluation.signals_eval import make_judge

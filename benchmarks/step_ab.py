@@ -2,7 +2,7 @@
 
     python benchmarks/step_ab.py --config configs/smollm2-135m.yaml --b train.mixed_precision=bf16
     python benchmarks/step_ab.py --config configs/smollm2-135m.yaml --a model.split=15 --b model.split=22
-    python benchmarks/step_ab.py --config configs/smollm2-135m.yaml --a-decoder-autograd   # A: the code before action_bptt.py
+    python benchmarks/step_ab.py --config configs/smollm2-135m.yaml --a-decoder-autograd   # A: the code before crossllm/action/bptt.py
     python benchmarks/step_ab.py --config configs/smollm2-135m.yaml --a-decoder-full-length   # A: every row to the longest
 
 On a shared 2-core machine the matmul rate drifts by up to 2x within minutes (79 and 141 GFLOP/s
@@ -31,8 +31,8 @@ from train_throughput import prefill  # noqa: E402
 
 
 def build(config: str | None, overrides: list[str], out: str):
-    from crossllm.config import load_config
-    from crossllm.train import Trainer
+    from crossllm.configuration.config import load_config
+    from crossllm.training.train import Trainer
 
     cfg = load_config(config, ["train.device=cpu", f"out={out}", *overrides])
     return Trainer(cfg, progress=False)
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--steps", type=int, default=6)
     ap.add_argument("--a-decoder-autograd", action="store_true",
                     help="setup A differentiates the action decoder with autograd through its loop "
-                         "(ActionDecoder.bptt = False), as the code before crossllm/action_bptt.py did")
+                         "(ActionDecoder.bptt = False), as the code before crossllm/action/bptt.py did")
     ap.add_argument("--a-decoder-full-length", action="store_true",
                     help="setup A runs every row of the action decoder to the batch's longest "
                          "(ActionDecoder.by_length = False), as the code before rows stopped at their length")

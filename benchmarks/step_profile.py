@@ -112,8 +112,8 @@ def profile_signal(trainer, signal: str, warmup: int, steps: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    from crossllm.config import load_config
-    from crossllm.train import Trainer
+    from crossllm.configuration.config import load_config
+    from crossllm.training.train import Trainer
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default=None, help="a config file or shipped name (default: crossllm's default)")

@@ -57,8 +57,8 @@ def time_signal(trainer, signal: str, steps: int) -> dict:
 
 
 def bench_model(name: str, path: str, dataset, source: str, args, rate: float) -> dict:
-    from crossllm.config import load_config
-    from crossllm.train import Trainer
+    from crossllm.configuration.config import load_config
+    from crossllm.training.train import Trainer
 
     with tempfile.TemporaryDirectory() as out:
         overrides = [f"model.llm={path}", f"train.batch_size={args.batch}", f"train.device={args.device}", f"out={out}",

@@ -142,11 +142,11 @@ def main() -> None:
 
     import torch
 
-    from crossllm.checkpoint import read_meta
+    from crossllm.training.checkpoint import read_meta
     from crossllm.evaluation.checkpoints import run_config_of
     from crossllm.evaluation.runner import load_eval_dataset
     from crossllm.evaluation.signals_eval import length_order, stop_kwargs, token_budgets
-    from crossllm.factory import load_checkpoint
+    from crossllm.model.factory import load_checkpoint
     from crossllm.tasks.signals import translate_prompt
 
     torch.set_grad_enabled(False)

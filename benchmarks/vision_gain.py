@@ -32,7 +32,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
 
-    from crossllm.action import ActionEncoder
+    from crossllm.action.lstm import ActionEncoder
     from crossllm.data import fit_normalizers, load_dataset, resolve_data_root
 
     dataset = load_dataset(str(resolve_data_root(None)))

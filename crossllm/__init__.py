@@ -1,7 +1,7 @@
 """crossllm: give a frozen pretrained LLM robot-action abilities through a crossmodal transformer.
 
 The names below are imported on first use (PEP 562), so that importing one submodule, e.g.
-``crossllm.modeling``, does not import the rest (the config imports every method).
+``crossllm.model.modeling``, does not import the rest (the config imports every method).
 """
 from __future__ import annotations
 
@@ -10,11 +10,12 @@ import importlib
 __version__ = "0.1.0"
 
 _EXPORTS = {
-    "CrossModel": "modeling", "CrossmodalTransformer": "cmt", "ActionEncoder": "action", "ActionDecoder": "action",
-    "ChunkDecoder": "chunk", "ScenePolicy": "policy",
-    "ActionBatch": "action", "SplitAdapter": "adapters", "ADAPTERS": "adapters", "adapter_for": "adapters",
-    "register_adapter": "adapters", "ModelConfig": "config", "CMTConfig": "config", "ActionConfig": "config",
-    "RunConfig": "config", "load_config": "config", "register_method": "method_registry",
+    "CrossModel": "model.modeling", "CrossmodalTransformer": "model.cmt", "ActionEncoder": "action.lstm",
+    "ActionDecoder": "action.lstm", "ChunkDecoder": "action.chunk", "ScenePolicy": "action.policy",
+    "ActionBatch": "action.lstm", "SplitAdapter": "adapters", "ADAPTERS": "adapters", "adapter_for": "adapters",
+    "register_adapter": "adapters", "ModelConfig": "configuration.config", "CMTConfig": "configuration.config",
+    "ActionConfig": "configuration.config", "RunConfig": "configuration.config", "load_config": "configuration.config",
+    "register_method": "configuration.method_registry",
     "CrossLLMError": "errors", "ConfigError": "errors", "ModelLoadError": "errors", "CheckpointError": "errors",
 }
 

@@ -51,9 +51,9 @@ def train(
     show: bool = typer.Option(True, help="After training, print a few test samples per signal."),
 ):
     """Train the inserted modules (CMT + action model) of a frozen LLM."""
-    from .config import load_config
+    from .configuration.config import load_config
     from .evaluation.showcase import showcase
-    from .train import Trainer
+    from .training.train import Trainer
 
     flags = {"model.llm": llm, "model.split": split, "data.source": data, "train.epochs": epochs,
              "train.max_steps": max_steps, "train.batch_size": batch_size, "out": out}
@@ -110,7 +110,7 @@ def compare(
     out: Optional[str] = typer.Option(None, help="Output directory."),
 ):
     """Train and evaluate CMT, LoRA + early fusion and CMT + LoRA with equal budgets; write a table."""
-    from .compare import compare_command
+    from .training.compare import compare_command
 
     path = compare_command(_config_path(config), overrides=list(set_), out=out)
     typer.echo(f"wrote {path}")
@@ -138,7 +138,7 @@ def data_info(data: Optional[str] = typer.Option(None, help="CLANT directory or 
 def info(llm: str = typer.Argument(..., help="Base LLM or crossllm checkpoint."),
          split: Optional[int] = typer.Option(None, help="Split point.")):
     """Load a model and print its split range and parameter counts."""
-    from .modeling import CrossModel
+    from .model.modeling import CrossModel
 
     m = CrossModel.from_pretrained(llm, split=split)
     lo, hi = m.adapter.split_range

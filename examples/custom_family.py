@@ -17,7 +17,7 @@ from torch import Tensor, nn
 from crossllm import CrossModel, load_config
 from crossllm.adapters import ADAPTERS, DecoderOnlyAdapter, register_adapter
 from crossllm.evaluation.runner import evaluate_command
-from crossllm.train import train
+from crossllm.training.train import train
 
 from _tiny import TINY, tiny_overrides, workdir  # the seconds-long smoke-test mode (CROSSLLM_EXAMPLE_TINY=1)
 

@@ -20,8 +20,8 @@ from torch import nn
 from crossllm import CrossModel, load_config, register_method
 from crossllm.evaluation.runner import evaluate_command
 from crossllm.methods.cmt import CMTModel, CMTModelConfig
-from crossllm.schema import check
-from crossllm.train import train
+from crossllm.configuration.schema import check
+from crossllm.training.train import train
 
 from _tiny import TINY, tiny_overrides  # the seconds-long smoke-test mode (CROSSLLM_EXAMPLE_TINY=1)
 

@@ -20,7 +20,7 @@ from crossllm.evaluation.runner import evaluate_command
 from crossllm.tasks import register_task
 from crossllm.tasks.nico import NicoTask
 from crossllm.tasks.signals import SIGNAL_PROMPTS
-from crossllm.train import train
+from crossllm.training.train import train
 
 from _tiny import TINY, tiny_overrides  # the seconds-long smoke-test mode (CROSSLLM_EXAMPLE_TINY=1)
 

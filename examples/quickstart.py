@@ -13,7 +13,7 @@ from pathlib import Path
 from crossllm import CrossModel, load_config
 from crossllm.evaluation.runner import evaluate_command, load_eval_dataset
 from crossllm.evaluation.showcase import showcase
-from crossllm.train import Trainer
+from crossllm.training.train import Trainer
 
 from _tiny import TINY, tiny_overrides  # the seconds-long smoke-test mode (CROSSLLM_EXAMPLE_TINY=1)
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from crossllm import load_config
 from crossllm.evaluation.runner import evaluate_command
-from crossllm.train import train
+from crossllm.training.train import train
 
 from _tiny import TINY, tiny_overrides  # the seconds-long smoke-test mode (CROSSLLM_EXAMPLE_TINY=1)
 

@@ -1,9 +1,9 @@
-"""The action decoder's hand-written backpropagation through time (crossllm/action_bptt.py)."""
+"""The action decoder's hand-written backpropagation through time (crossllm/action/bptt.py)."""
 import pytest
 import torch
 
-from crossllm.action import ActionDecoder
-from crossllm.action_bptt import DecoderRecurrence
+from crossllm.action.lstm import ActionDecoder
+from crossllm.action.bptt import DecoderRecurrence
 from crossllm.tasks.base import masked_mse
 
 

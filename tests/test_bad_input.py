@@ -31,7 +31,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from crossllm import CheckpointError, ConfigError, CrossLLMError, CrossModel, ModelLoadError
-from crossllm.config import RunConfig, from_dict, load_config, to_dict
+from crossllm.configuration.config import RunConfig, from_dict, load_config, to_dict
 from crossllm.data import DataError, load_dataset
 
 REPO = Path(__file__).resolve().parents[1]
@@ -213,7 +213,7 @@ def unknown_preset(w):
 @case("config", "`--set task.name=chess`", ConfigError, r"task\.name: unknown task 'chess'; known: nico, translation",
       cli='crossllm train --set task.name=chess')
 def unknown_task(w):
-    from crossllm.train import build
+    from crossllm.training.train import build
 
     build(load_config(None, ["task.name=chess"]))
 
@@ -223,7 +223,7 @@ def unknown_task(w):
       cli="crossllm train --llm <tiny-t5> --data synthetic --set task.name=translation --set 'task.signals={translate: 0.5, describe: 0.5}' --set train.device=cpu --out <tmp>/run")
 def signal_not_in_task(w):
     from crossllm.data import make_synthetic
-    from crossllm.train import Trainer
+    from crossllm.training.train import Trainer
 
     cfg = load_config(None, ["task.name=translation", "task.signals={translate: 0.5, describe: 0.5}",
                              f"model.llm={w.tiny_t5}", "train.device=cpu", f"out={w.root / 'run'}"])
@@ -386,11 +386,11 @@ def data_long_sentence(w):
 @case("data", "`data.max_language_tokens=64` beyond GPT-2's position table (warning)", UserWarning,
       r"data\.max_language_tokens=64 exceeds what gpt2 \(n_positions=128\) can take; inputs and targets are "
       r"truncated to 63 tokens",
-      api="crossllm.train.build(config); a warning, training goes on")
+      api="crossllm.training.train.build(config); a warning, training goes on")
 def data_beyond_positions(w):
     from crossllm.data import make_synthetic
     from crossllm.testing import build_tiny_llm
-    from crossllm.train import build
+    from crossllm.training.train import build
 
     gpt2 = build_tiny_llm("gpt2", w.root / "gpt2")
     build(load_config(None, [f"model.llm={gpt2}", "data.max_language_tokens=64"]), dataset=make_synthetic())
@@ -465,7 +465,7 @@ def model_other_split(w):
 
 
 def _future_checkpoint(w):
-    from crossllm.checkpoint import CONFIG_NAME, MANIFEST_NAME, _sha256
+    from crossllm.training.checkpoint import CONFIG_NAME, MANIFEST_NAME, _sha256
 
     d = Path(shutil.copytree(w.ckpt(), w.root / "future"))
     meta = json.loads((d / CONFIG_NAME).read_text())

@@ -8,12 +8,12 @@ import torch
 from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
 
 from crossllm import CrossModel
-from crossllm.action import ActionDecoder, ActionEncoder, _length_groups
-from crossllm.cache import LowerCache
-from crossllm.cmt import CrossmodalTransformer
-from crossllm.config import load_config
+from crossllm.action.lstm import ActionDecoder, ActionEncoder, _length_groups
+from crossllm.training.cache import LowerCache
+from crossllm.model.cmt import CrossmodalTransformer
+from crossllm.configuration.config import load_config
 from crossllm.testing import build_tiny_llm
-from crossllm.train import Trainer, train
+from crossllm.training.train import Trainer, train
 
 PROMPTS = ["describe:", "translate English to German: the robot pushes the cube", "execute: push red"]
 
@@ -248,7 +248,7 @@ def test_bf16_autocast_trains_every_signal_like_fp32(family, tiny_dir, tmp_path)
 def test_encoder_lstm_under_cpu_autocast_without_avx512_runs_fp32(monkeypatch):
     """Where oneDNN has no bf16 LSTM kernel (no AVX-512), CPU autocast runs the encoder's
     fused LSTM in fp32: the encoding is the fp32 one, and gradients reach the weights."""
-    import crossllm.action as action
+    import crossllm.action.lstm as action
 
     monkeypatch.setattr(action, "_CPU_LOW_PRECISION_LSTM", False)
     torch.manual_seed(0)

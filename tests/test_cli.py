@@ -8,7 +8,7 @@ import pytest
 from typer.testing import CliRunner
 
 from crossllm.cli import app
-from crossllm.modeling import CrossModel
+from crossllm.model.modeling import CrossModel
 
 runner = CliRunner()
 TINY = ["--set", "model.action.hidden=32", "--set", "model.cmt.ff=64", "--set", "train.device=cpu"]

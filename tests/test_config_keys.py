@@ -21,10 +21,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from crossllm.compare import CompareConfig, load_compare_config
-from crossllm.config import RunConfig, load_config, to_dict
+from crossllm.training.compare import CompareConfig, load_compare_config
+from crossllm.configuration.config import RunConfig, load_config, to_dict
 from crossllm.errors import ConfigError
-from crossllm.method_registry import config_class, method_names
+from crossllm.configuration.method_registry import config_class, method_names
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
@@ -175,7 +175,7 @@ class _GainModelConfig(config_class("cmt")):  # module level: the parser resolve
 def plugin_method(monkeypatch):
     """A method registered at run time (restored afterwards), with a model-level field and a
     section of its own that holds a section: fields no test lists."""
-    from crossllm.method_registry import METHODS, register_method
+    from crossllm.configuration.method_registry import METHODS, register_method
 
     monkeypatch.setattr(METHODS, "_items", dict(METHODS._items))
     register_method("cmt-gain-test", _GainModelConfig, METHODS.get("cmt").model_cls)
@@ -206,7 +206,7 @@ def test_the_issue_inputs_fail_naming_the_key_and_the_valid_ones(tmp_path):
         load_config(tmp_path / "c.yaml")
     assert str(e.value) == f"model: unknown key(s) ['lll']; valid keys: {_model_keys()}"
     # a checkpoint's model config goes through the same parser (it once held every section)
-    from crossllm.config import ModelConfig, from_dict
+    from crossllm.configuration.config import ModelConfig, from_dict
 
     with pytest.raises(ConfigError, match=r"model: unknown key\(s\) \['splt'\]"):
         from_dict(ModelConfig, {"llm": "x", "splt": 3}, "model")
@@ -241,7 +241,7 @@ def test_another_methods_keys_are_checked_then_dropped_with_a_message_naming_the
 def test_comparison_and_checkpoint_configs_drop_other_methods_sections_silently(recwarn):
     """A comparison's shared run and an old checkpoint's model config carry every method's
     sections by design: each method keeps its own, without a warning."""
-    from crossllm.config import ModelConfig, from_dict
+    from crossllm.configuration.config import ModelConfig, from_dict
 
     cfg = load_compare_config(None, ["run.model.lora={rank: 4, soft_prompts: 2}", "run.model.cmt.ff=32"])
     runs = {m: cfg.method_run(m, "x").model for m in cfg.methods}
@@ -310,12 +310,12 @@ def test_every_key_of_a_shipped_config_reaches_a_field(path):
 @pytest.fixture
 def no_model(monkeypatch):
     """Fail the test if the CLI gets as far as building a trainer (which loads the LLM)."""
-    import crossllm.train
+    import crossllm.training.train
 
     def refuse(*args, **kwargs):
         raise AssertionError("a model was loaded for a config that should have been rejected")
 
-    monkeypatch.setattr(crossllm.train, "Trainer", refuse)
+    monkeypatch.setattr(crossllm.training.train, "Trainer", refuse)
 
 
 @pytest.mark.parametrize("how", ["set", "yaml"])

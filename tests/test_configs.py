@@ -7,9 +7,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from crossllm.config import SIGNAL_PRESETS, load_config
+from crossllm.configuration.config import SIGNAL_PRESETS, load_config
 from crossllm.errors import ConfigError
-from crossllm.method_registry import method_names
+from crossllm.configuration.method_registry import method_names
 
 CONFIGS_DIR = Path(__file__).resolve().parents[1] / "configs"
 CONFIGS = sorted(CONFIGS_DIR.rglob("*.yaml"))
@@ -28,7 +28,7 @@ def test_config_loads(path):
         assert isinstance(yaml.safe_load(path.read_text()), dict)
         return
     if path.name.startswith("compare"):
-        from crossllm.compare import load_compare_config
+        from crossllm.training.compare import load_compare_config
 
         cfg = load_compare_config(path)
     else:
@@ -74,7 +74,7 @@ def test_smollm2_configs_use_the_offline_alias(name):
 def test_compare_configs_methods_and_budget(name, steps, batch, limit):
     """compare.yaml: every method, the SmolLM2 budget of docs/baselines.md (600 steps of batch 16), the
     64 test samples per signal with robustness; compare-quick.yaml: 40 steps of batch 8, 12 samples."""
-    from crossllm.compare import load_compare_config
+    from crossllm.training.compare import load_compare_config
 
     cfg = load_compare_config(CONFIGS_DIR / f"{name}.yaml")
     assert cfg.methods == ["cmt", "lora-early-fusion", "cmt-lora"] and sorted(cfg.methods) == sorted(method_names())

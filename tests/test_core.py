@@ -141,8 +141,8 @@ def test_parameter_counts_at_paper_settings():
     Ours: the CMT has one more LayerNorm (each modality its own: +1,024) and the action
     decoder's initial-state projection (+525,312) is counted with the action model; the
     residual W (262,656) is counted with the CMT. See docs/parameters.md."""
-    from crossllm.action import ActionDecoder, ActionEncoder
-    from crossllm.cmt import CrossmodalTransformer
+    from crossllm.action.lstm import ActionDecoder, ActionEncoder
+    from crossllm.model.cmt import CrossmodalTransformer
 
     cmt = CrossmodalTransformer(512, 512, 512, layers=1, heads=4, ff=1024)
     n = lambda mod: sum(p.numel() for p in mod.parameters())  # noqa: E731
@@ -181,7 +181,7 @@ def test_missing_model_fails_fast_and_clearly(tmp_path, monkeypatch):
         probes.append((address, timeout))
         raise OSError("network is unreachable")
 
-    monkeypatch.setattr("crossllm.loading.socket.create_connection", unreachable)
+    monkeypatch.setattr("crossllm.model.loading.socket.create_connection", unreachable)
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     with pytest.raises(ModelLoadError, match="local model directory"):
         CrossModel.from_pretrained("some-org/not-a-cached-model")

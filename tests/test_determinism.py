@@ -62,9 +62,9 @@ def test_building_leaves_the_global_rng_alone_and_seed_none_uses_it(tiny_dir):
 
 
 def test_train_seed_seeds_the_new_modules(tiny_dir, tmp_path):
-    from crossllm.config import load_config
+    from crossllm.configuration.config import load_config
     from crossllm.data import make_synthetic
-    from crossllm.train import build
+    from crossllm.training.train import build
 
     ds = make_synthetic()
 

@@ -22,7 +22,7 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from crossllm.checkpoint import MANIFEST_NAME, verify
+from crossllm.training.checkpoint import MANIFEST_NAME, verify
 
 REPO = Path(__file__).resolve().parents[1]
 # Float summation order differs (all-reduce of two half-batch gradients, per-rank padding
@@ -45,8 +45,8 @@ GRAD_NORM_TOL = 1e-5
 WORKER = r'''
 import json, os, sys
 import torch
-import crossllm.train as T
-from crossllm.config import load_config
+import crossllm.training.train as T
+from crossllm.configuration.config import load_config
 from crossllm.data import make_synthetic
 from crossllm.data.types import ActionDataset
 
@@ -166,9 +166,9 @@ def _upper_linears(model) -> list[torch.nn.Module]:
 
 @pytest.mark.parametrize("family", ["t5", "llama"])
 def test_gradient_checkpointing_recomputes_upper_blocks_with_identical_results(family, tiny_dir, tmp_path):
-    from crossllm.config import load_config
+    from crossllm.configuration.config import load_config
     from crossllm.data import make_synthetic
-    from crossllm.train import Trainer
+    from crossllm.training.train import Trainer
 
     ds = make_synthetic()
     seen = {}
@@ -233,9 +233,9 @@ def test_ddp_trains_lora_when_a_signal_leaves_the_upper_stack_unused(tiny_dir, t
 @pytest.mark.parametrize("family, dtype", [("t5", "bfloat16"), ("llama", "float16")])
 def test_frozen_llm_in_half_precision_trains_and_reloads(family, dtype, tiny_dir, tmp_path):
     from crossllm import CrossModel
-    from crossllm.config import load_config
+    from crossllm.configuration.config import load_config
     from crossllm.data import make_synthetic
-    from crossllm.train import Trainer
+    from crossllm.training.train import Trainer
 
     cfg = load_config(None, [f"model.llm={tiny_dir(family)}", f"out={tmp_path}", "train.device=cpu",
                              "train.max_steps=3", "train.batch_size=4", "model.action.hidden=16", "model.cmt.ff=32",

@@ -20,8 +20,8 @@ LIMIT = 4
 @pytest.fixture(scope="module")
 def tiny_run(tiny_dir, tmp_path_factory):
     """A 4-step training run of a tiny T5 on synthetic data, checkpoints at steps 2 and 4."""
-    from crossllm.config import load_config
-    from crossllm.train import train
+    from crossllm.configuration.config import load_config
+    from crossllm.training.train import train
 
     out = tmp_path_factory.mktemp("run")
     # 1080 training samples / batch 8 = 135 steps per epoch; save_every 0.015 epochs = 2 steps
@@ -135,7 +135,7 @@ def test_eval_writes_every_file_with_the_documented_schema(evaluated):
 
 
 def test_eval_puts_its_table_into_the_checkpoint_card(evaluated, tiny_run):
-    from crossllm.checkpoint import verify
+    from crossllm.training.checkpoint import verify
 
     out, m = evaluated
     final = Path(m["checkpoint"]["path"])
@@ -162,9 +162,9 @@ def test_describe_accuracy_equals_a_hand_computation_over_the_generated_strings(
 
 @pytest.fixture(scope="module")
 def fresh(tiny_dir):
-    from crossllm.action_io import Normalizers
+    from crossllm.action.io import Normalizers
     from crossllm.data import fit_normalizers, make_synthetic
-    from crossllm.modeling import CrossModel
+    from crossllm.model.modeling import CrossModel
 
     ds = make_synthetic(n_arrangements=4)  # 36 train / 12 test samples
     norms = Normalizers.from_fitted(fit_normalizers(ds), "train")
@@ -175,7 +175,7 @@ def fresh(tiny_dir):
 
 def _nico_task(model, ds):
     import crossllm.tasks  # noqa: F401
-    from crossllm.config import RunConfig
+    from crossllm.configuration.config import RunConfig
     from crossllm.tasks import TASKS
 
     return TASKS.get("nico")(RunConfig(model=model.config), ds, model)
@@ -337,7 +337,7 @@ def test_robustness_patterns_reuse_the_action_encodings_with_equal_metrics(fresh
     calls = []
     real = model.action_encoder.forward
     monkeypatch.setattr(model.action_encoder, "forward", lambda *a, **k: calls.append(1) or real(*a, **k))
-    from crossllm.config import RunConfig, TaskConfig
+    from crossllm.configuration.config import RunConfig, TaskConfig
 
     # the recorded protocol: no second, side-by-side execute pass beside the patterns' counts
     kw = dict(split="test", signals=["execute"], robustness=True, batch_size=5, progress=False,

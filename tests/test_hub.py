@@ -13,8 +13,8 @@ import torch
 import yaml
 
 from crossllm import CrossModel
-from crossllm import hub as hub_mod
-from crossllm.checkpoint import verify
+from crossllm.training import hub as hub_mod
+from crossllm.training.checkpoint import verify
 from crossllm.errors import ModelLoadError
 
 
@@ -67,7 +67,7 @@ class _LocalHub:
     def __init__(self, root: Path, monkeypatch):
         import huggingface_hub
 
-        from crossllm import loading
+        from crossllm.model import loading
 
         self.root = root
         hub = self

@@ -85,5 +85,14 @@ def test_the_cycle_finder_finds_one():
     assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) is not None
     assert find_cycle({"a": {"b"}, "b": {"c"}, "c": set()}) is None
     graph = import_graph()
-    assert "crossllm.factory" in graph["crossllm.modeling"]  # module-level: the graph sees it
-    assert "crossllm.modeling" not in graph["crossllm.factory"]  # under TYPE_CHECKING only
+    assert "crossllm.model.factory" in graph["crossllm.model.modeling"]  # module-level: the graph sees it
+    assert "crossllm.model.modeling" not in graph["crossllm.model.factory"]  # under TYPE_CHECKING only
+
+
+def test_the_graph_covers_the_sub_packages():
+    graph = import_graph()
+    for package in ("model", "action", "configuration", "training", "evaluation", "methods", "tasks", "data",
+                    "adapters"):
+        assert f"crossllm.{package}" in graph and any(m.startswith(f"crossllm.{package}.") for m in graph), package
+    assert "crossllm.evaluation.diagnostics" in graph["crossllm.training.train"]  # relative imports across them
+    assert "crossllm.action.lstm" in graph["crossllm.model.modeling"]

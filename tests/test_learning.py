@@ -41,7 +41,7 @@ def trained(tmp_path_factory):
         root = resolve_data_root(None)
     except DataError:
         pytest.skip("real CLANT not found ($CROSSLLM_DATA / cache)")
-    from crossllm.train import Trainer
+    from crossllm.training.train import Trainer
 
     config = os.environ.get("CROSSLLM_LEARNING_CONFIG", str(ROOT / "configs" / "smollm2-135m.yaml"))
     cfg = load_config(config, [f"data.source={root}", f"train.max_steps={STEPS}", *MIX, "train.eval_every=0",

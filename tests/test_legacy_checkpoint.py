@@ -15,7 +15,7 @@ import pytest
 import torch
 
 from crossllm import CrossModel
-from crossllm.checkpoint import verify
+from crossllm.training.checkpoint import verify
 from crossllm.data import make_synthetic
 from crossllm.testing import build_tiny_llm
 

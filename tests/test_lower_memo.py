@@ -1,4 +1,4 @@
-"""The lower stack's states kept for reuse within an evaluation (crossllm/lower_memo.py,
+"""The lower stack's states kept for reuse within an evaluation (crossllm/model/lower_memo.py,
 ``CrossModel.lower_states_reused``): a sequence met before is not run again, and what comes
 back is what running it would give."""
 from __future__ import annotations
@@ -9,7 +9,7 @@ import torch
 
 from crossllm import CrossModel
 from crossllm.evaluation.retention import _cache_file as REAL_CACHE_FILE  # before conftest's fixture replaces it
-from crossllm.lower_memo import LowerMemo, read_states, write_states
+from crossllm.model.lower_memo import LowerMemo, read_states, write_states
 
 from test_drafted import _rows, translate_case
 from test_greedy import PROMPTS, _stopping_token

@@ -10,10 +10,10 @@ import pytest
 from typer.testing import CliRunner
 
 from crossllm.cli import app
-from crossllm.config import load_config
-from crossllm.method_registry import METHODS
-from crossllm.modeling import CrossModel
-from crossllm.train import train
+from crossllm.configuration.config import load_config
+from crossllm.configuration.method_registry import METHODS
+from crossllm.model.modeling import CrossModel
+from crossllm.training.train import train
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 runner = CliRunner()
@@ -64,11 +64,11 @@ def test_a_method_registered_at_run_time_trains_reloads_and_shows(custom_method,
 
 
 def test_the_model_module_loads_no_method_until_a_model_is_built(tiny_dir, tmp_path):
-    """``import crossllm.modeling`` imports no method; ``CrossModel.from_pretrained`` on the base
+    """``import crossllm.model.modeling`` imports no method; ``CrossModel.from_pretrained`` on the base
     class still finds every built-in (the registry imports them on its first lookup)."""
     import subprocess
 
-    code = ("import sys, crossllm.modeling as m\n"
+    code = ("import sys, crossllm.model.modeling as m\n"
             "before = sorted(k for k in sys.modules if k.startswith('crossllm.methods'))\n"
             f"model = m.CrossModel.from_pretrained({str(tiny_dir('llama'))!r}, split=2, method='cmt-lora')\n"
             "print(before, type(model).__name__)\n")

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from crossllm.config import load_config
+from crossllm.configuration.config import load_config
 from crossllm.errors import ConfigError
 from crossllm.methods import METHODS, CMTLoRAModel, EarlyFusionModel, method_names
-from crossllm.modeling import CrossModel
-from crossllm.train import Trainer
+from crossllm.model.modeling import CrossModel
+from crossllm.training.train import Trainer
 
 PROMPTS = ["describe: push red", "translate English to German: the robot pushes the cube now"]
 TARGETS = ["push red", "der Roboter"]
@@ -189,7 +189,7 @@ def test_every_method_trains_and_lowers_its_loss(method, family, tiny_dir, tmp_p
 
 
 def test_compare_config_guards_the_shared_budget(tmp_path):
-    from crossllm.compare import load_compare_config
+    from crossllm.training.compare import load_compare_config
 
     cfg = load_compare_config(None, ["run.train.max_steps=5", "per_method.cmt-lora=[train.lr=1e-4]"])
     assert cfg.method_run("cmt-lora", tmp_path).train.lr == 1e-4
@@ -207,7 +207,7 @@ def test_compare_config_guards_the_shared_budget(tmp_path):
 def test_shipped_compare_configs_load(name):
     from pathlib import Path
 
-    from crossllm.compare import load_compare_config
+    from crossllm.training.compare import load_compare_config
 
     cfg = load_compare_config(Path(__file__).resolve().parents[1] / "configs" / name)
     runs = [cfg.method_run(m, "x") for m in cfg.methods]
@@ -223,7 +223,7 @@ def test_compare_command_table_is_recomputed_from_its_predictions(tiny_dir, tmp_
 
     from PIL import Image
 
-    import crossllm.compare as compare
+    import crossllm.training.compare as compare
     from crossllm.evaluation.metrics import normalize_text
     from crossllm.evaluation.runner import Evaluator
     from crossllm.evaluation.signals_eval import stop_kwargs
@@ -309,9 +309,9 @@ def test_compare_resumes_reusing_what_is_done(tiny_dir, tmp_path, monkeypatch):
     """A second run of the same comparison trains and evaluates nothing; with another evaluation
     config it only evaluates (a finished run is not trained again), and the cost it reports,
     read from the run's metrics.jsonl, is the first run's."""
-    import crossllm.compare as compare
+    import crossllm.training.compare as compare
     from crossllm.evaluation.runner import Evaluator
-    from crossllm.train import Trainer
+    from crossllm.training.train import Trainer
 
     llm = tiny_dir("llama")
     overrides = [f"run.model.llm={llm}", "run.model.split=2", "run.data.source=synthetic", "run.train.max_steps=3",

@@ -13,7 +13,7 @@ from crossllm.data import make_synthetic
 from crossllm.errors import ConfigError
 from crossllm.evaluation.robustness import DEFAULT_PATTERNS, load_patterns
 from crossllm.tasks.phrasing import read_phrasings, rephrase
-from crossllm.train import build
+from crossllm.training.train import build
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -7,10 +7,10 @@ import torch
 
 from crossllm import load_config
 from crossllm.errors import ConfigError
-from crossllm.modeling import CrossModel
+from crossllm.model.modeling import CrossModel
 from crossllm.tasks.base import language_ce
 from crossllm.evaluation.retention import _cache_file as REAL_CACHE_FILE
-from crossllm.train import Trainer, param_groups
+from crossllm.training.train import Trainer, param_groups
 
 
 def _model(tiny_dir, family="llama", **cmt):
@@ -134,7 +134,7 @@ def test_chat_template_wraps_translate_prompts_of_decoder_only_models(tiny_dir):
 
 
 def test_action_probe_sees_a_collapsed_and_a_reading_model(tiny_dir, tmp_path):
-    from crossllm.diagnostics import ActionProbe
+    from crossllm.evaluation.diagnostics import ActionProbe
 
     cfg = load_config(None, [f"model.llm={tiny_dir('llama')}", "data.source=synthetic", "train.max_steps=1",
                              "model.cmt.residual_init=random", f"out={tmp_path}"])

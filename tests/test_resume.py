@@ -22,9 +22,9 @@ import yaml
 from safetensors.torch import load_file
 
 from crossllm import CheckpointError, CrossModel
-from crossllm.checkpoint import verify
-from crossllm.config import load_config
-from crossllm.train import Trainer, TrainingError
+from crossllm.training.checkpoint import verify
+from crossllm.configuration.config import load_config
+from crossllm.training.train import Trainer, TrainingError
 
 SIGNALS = "task.signals={describe: 0.4, execute: 0.3, repeat_action: 0.3}"
 NO_CACHE = "train.cache_lower=false"
@@ -125,7 +125,7 @@ def _cli(config: Path, *extra: str) -> list[str]:
 @pytest.mark.slow
 def test_sigkill_mid_epoch_then_resume_reaches_the_same_weights(tiny_dir, tmp_path):
     cfg = tiny(tiny_dir("t5"), tmp_path / "unused", 24)
-    from crossllm.config import to_dict
+    from crossllm.configuration.config import to_dict
 
     config = tmp_path / "run.yaml"
     config.write_text(yaml.safe_dump(to_dict(cfg)))

@@ -12,15 +12,15 @@ import pytest
 import torch
 
 from crossllm import ScenePolicy, load_config
-from crossllm.chunk import ChunkDecoder
+from crossllm.action.chunk import ChunkDecoder
 from crossllm.data import make_synthetic
 from crossllm.errors import ConfigError
 from crossllm.evaluation.judge import expected_action
 from crossllm.evaluation.sensitivity import command_sensitivity
 from crossllm.evaluation.signals_eval import make_judge, reference_trajectories
-from crossllm.scene import held_to
+from crossllm.action.scene import held_to
 from crossllm.tasks.signals import signal_action
-from crossllm.train import build
+from crossllm.training.train import build
 
 
 @pytest.fixture(scope="module", params=["chunk", "lstm"])
@@ -193,7 +193,7 @@ def _readme_block(heading_text: str) -> str:
 
 def test_the_readme_execute_example_runs_as_written(tiny_dir, tmp_path, monkeypatch):
     """The README's execute example, verbatim, on a tiny checkpoint where it expects one."""
-    from crossllm.train import train
+    from crossllm.training.train import train
 
     from pathlib import Path
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from crossllm import CheckpointError, CrossModel, ModelLoadError
-from crossllm.checkpoint import MANIFEST_NAME, WEIGHTS_NAME, _sha256
+from crossllm.training.checkpoint import MANIFEST_NAME, WEIGHTS_NAME, _sha256
 
 
 class _Bomb:
@@ -83,8 +83,8 @@ def test_crossllm_checkpoint_holding_a_pickle_is_refused(bomb, tiny_dir, tmp_pat
 
 
 def test_resume_from_a_checkpoint_holding_a_pickle_is_refused(bomb, tiny_dir, tmp_path):
-    from crossllm.config import load_config
-    from crossllm.train import Trainer
+    from crossllm.configuration.config import load_config
+    from crossllm.training.train import Trainer
 
     cfg = load_config(None, [f"model.llm={tiny_dir('t5')}", "data.source=synthetic", "train.max_steps=2",
                              "train.batch_size=4", f"out={tmp_path / 'run'}", "train.device=cpu",

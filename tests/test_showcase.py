@@ -7,7 +7,7 @@ import pytest
 from crossllm import load_config
 from crossllm.data import make_synthetic
 from crossllm.evaluation import showcase as showcase_mod
-from crossllm.train import build
+from crossllm.training.train import build
 
 
 @pytest.fixture(scope="module")

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from crossllm.config import load_config
-from crossllm.train import Trainer
+from crossllm.configuration.config import load_config
+from crossllm.training.train import Trainer
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import step_profile  # noqa: E402
@@ -94,7 +94,7 @@ def test_decoder_bptt_benchmark_times_each_setup_in_turn(monkeypatch):
     """benchmarks/decoder_bptt.py: the hand-written backward runs in exactly the BPTT half."""
     import decoder_bptt
 
-    from crossllm.action_bptt import DecoderRecurrence
+    from crossllm.action.bptt import DecoderRecurrence
 
     calls = []
     plain = DecoderRecurrence.backward
@@ -111,7 +111,7 @@ def test_decoder_benchmark_by_length_runs_rows_to_their_own_length_only_in_b(mon
     A runs every row to the longest, B stops each row at its own; both the hand-written backward."""
     import decoder_bptt
 
-    from crossllm.action_bptt import DecoderRecurrence
+    from crossllm.action.bptt import DecoderRecurrence
     from crossllm.data import load_dataset
 
     dataset = load_dataset("synthetic")

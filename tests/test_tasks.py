@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 import torch
 
-from crossllm.action_io import Normalizers
-from crossllm.config import load_config
+from crossllm.action.io import Normalizers
+from crossllm.configuration.config import load_config
 from crossllm.errors import ConfigError
 from crossllm.data import fit_normalizers, load_clant, make_synthetic
-from crossllm.modeling import CrossModel
+from crossllm.model.modeling import CrossModel
 from crossllm.tasks import TASKS
 
 

@@ -8,9 +8,9 @@ import math
 import pytest
 import torch
 
-from crossllm.config import load_config
-from crossllm.modeling import CrossModel
-from crossllm.train import Trainer
+from crossllm.configuration.config import load_config
+from crossllm.model.modeling import CrossModel
+from crossllm.training.train import Trainer
 
 
 def tiny_cfg(model_dir, out, *extra):
@@ -109,7 +109,7 @@ def test_loss_modes_pick_their_language_loss_and_train(mode, translate, others, 
 @pytest.fixture(scope="module")
 def built(tiny_dir, tmp_path_factory):
     """``built(family, *overrides) -> (model, task)`` in eval mode (no dropout)."""
-    from crossllm.train import build
+    from crossllm.training.train import build
 
     def get(family, *extra):
         _, model, task = build(tiny_cfg(tiny_dir(family), tmp_path_factory.mktemp("b"), *extra))
@@ -200,8 +200,8 @@ def test_alpha_and_beta_weight_the_two_losses(built):
                 6: 0.5 * (1 + math.cos(math.pi * 0.2)), 11: 0.5 * (1 + math.cos(math.pi * 0.7))}),
 ])
 def test_lr_schedule_values(schedule, expected):
-    from crossllm.config import TrainConfig
-    from crossllm.train import _lr_factor
+    from crossllm.configuration.config import TrainConfig
+    from crossllm.training.train import _lr_factor
 
     cfg = TrainConfig(warmup_steps=4, schedule=schedule)
     for step, factor in expected.items():

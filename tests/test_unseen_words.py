@@ -12,7 +12,7 @@ from crossllm.data import load_dataset, make_synthetic
 from crossllm.evaluation import unseen_words as uw
 from crossllm.evaluation.common import EvaluationError
 from crossllm.evaluation.signals_eval import SignalRun, make_judge, reference_trajectories
-from crossllm.train import build
+from crossllm.training.train import build
 
 
 def _training_words(dataset) -> set[str]:

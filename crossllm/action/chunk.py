@@ -1,6 +1,6 @@
 """The scene protocol's action decoder: the whole trajectory at once, from the command and the scene.
 
-PTAE's LSTM decoder (``crossllm/action.py``) draws a trajectory step by step, each step
+PTAE's LSTM decoder (``crossllm/action/lstm.py``) draws a trajectory step by step, each step
 reading that step's vision: the recorded vision is its clock and shows the motion. From the
 first frame alone it has neither, and it learns the 12 CLANT motions slowly: given the very
 action code as its context (no language at all), 300 steps of batch 16 leave it at 0 %
@@ -34,7 +34,7 @@ class ChunkReadout:
 
 class ChunkDecoder(nn.Module):
     """``forward(context, first_joints, vision, steps, lengths) -> (B, steps, J)``, the
-    interface of :class:`crossllm.action.ActionDecoder`; reads ``vision[:, 0]`` only."""
+    interface of :class:`crossllm.action.lstm.ActionDecoder`; reads ``vision[:, 0]`` only."""
 
     def __init__(self, context_size: int, vision_dim: int, joint_dim: int, horizon: int, hidden: int = 512,
                  film: int = 256, command_size: int = 0, slots: int = 0, colours: int = 0, verbs: int = 0):

@@ -8,9 +8,9 @@ import numpy as np
 import torch
 from torch.nn.utils.rnn import pad_sequence
 
-from .action import ActionBatch
-from .schema import ActionConfig
-from .data.normalize import MinMaxNormalizer
+from .lstm import ActionBatch
+from ..configuration.schema import ActionConfig
+from ..data.normalize import MinMaxNormalizer
 
 
 @dataclass

@@ -12,7 +12,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from .action_bptt import DecoderRecurrence
+from .bptt import DecoderRecurrence
 
 
 @dataclass
@@ -164,7 +164,7 @@ class ActionDecoder(nn.Module):
     call (docs/history/benchmarks-2026-12.md).
     """
 
-    # Training differentiates the recurrence with crossllm/action_bptt.py (a hand-written
+    # Training differentiates the recurrence with crossllm/action/bptt.py (a hand-written
     # backward: a quarter faster at batch 16 on CPU, even at 64; docs/history/benchmarks-2026-12.md). False:
     # autograd through the loop below, the reference that it is tested against; autocast
     # always takes the loop (its casts).
@@ -228,7 +228,7 @@ class ActionDecoder(nn.Module):
 
 def build_action_decoder(context_size: int, cfg, command_size: int = 0) -> nn.Module:
     """``cfg.decoder`` (``model.action.decoder``) of an ActionConfig: PTAE's step-wise LSTM
-    ("lstm") or the scene protocol's chunk decoder ("chunk", ``crossllm/chunk.py``), which
+    ("lstm") or the scene protocol's chunk decoder ("chunk", ``crossllm/action/chunk.py``), which
     also reads a ``command_size`` state of the command where that is > 0."""
     if cfg.decoder == "chunk":
         from .chunk import ChunkDecoder

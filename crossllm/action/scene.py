@@ -14,8 +14,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import torch
 
-from .action import ActionBatch
-from .schema import ActionConfig
+from .lstm import ActionBatch
+from ..configuration.schema import ActionConfig
 
 EXECUTE_PROMPT = "execute: {command}"
 # lerobot's names for a robot's proprioceptive state and for non-image scene features

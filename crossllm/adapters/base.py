@@ -16,7 +16,7 @@ import torch
 from torch import Tensor, nn
 
 from ..errors import ConfigError
-from ..registry import Registry
+from ..configuration.registry import Registry
 from .budgets import hf_generate
 from .drafted import LogitsAt
 from .split_states import SplitStates

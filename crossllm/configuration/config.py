@@ -2,7 +2,7 @@
 
 Unknown keys and wrong types are rejected with the list of valid keys, so a typo in a
 YAML file fails at start-up instead of silently training the wrong thing. The parser and
-the shared model sections are in :mod:`crossllm.schema`; each method's own sections are
+the shared model sections are in :mod:`crossllm.configuration.schema`; each method's own sections are
 in its folder under :mod:`crossllm.methods` (imported here, so that ``model.method``
 finds every built-in method).
 """
@@ -17,10 +17,10 @@ from typing import Any, Optional
 
 import yaml
 
-from .errors import ConfigError
+from ..errors import ConfigError
 from .method_registry import config_class
-from .methods.cmt.config import CMTConfig
-from .methods.lora.config import LoRAConfig
+from ..methods.cmt.config import CMTConfig
+from ..methods.lora.config import LoRAConfig
 from .schema import (DEFAULT_METHOD, NICO_REST_POSE, ActionConfig, ModelConfig, check as _check,  # noqa: F401
                      from_dict, to_dict)
 
@@ -154,7 +154,7 @@ class TrainConfig:
     # ... of its verb bottleneck's (model.action.chunk_verbs > 0): which motion the command names
     verb_weight: float = 0.1
     eval_every: float = 0.0  # in epochs; 0: only at the end
-    probe_size: int = 16  # test samples of the action-pathway probe run at each eval (0: off; crossllm.diagnostics)
+    probe_size: int = 16  # test samples of the action-pathway probe run at each eval (0: off; crossllm.evaluation.diagnostics)
     save_every: float = 0.0  # in epochs; 0: only at the end
     keep_last: int = 3
     seed: int = 0

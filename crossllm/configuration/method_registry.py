@@ -17,8 +17,8 @@ from .registry import Registry
 @dataclass(frozen=True)
 class MethodSpec:
     name: str
-    config_cls: type  # a crossllm.schema.ModelConfig subclass: the sections this method reads
-    model_cls: type  # a crossllm.modeling.CrossModel subclass
+    config_cls: type  # a crossllm.configuration.schema.ModelConfig subclass: the sections this method reads
+    model_cls: type  # a crossllm.model.modeling.CrossModel subclass
 
 
 METHODS: Registry[MethodSpec] = Registry(

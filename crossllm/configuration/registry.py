@@ -15,7 +15,7 @@ class Registry(Generic[T]):
     def __init__(self, kind: str, how_to_add: str = "", builtins: str | None = None):
         """``builtins``: a module whose import registers the built-in entries. It is imported on
         the first lookup (as transformers' auto classes import a model's module on first use),
-        so a module that only needs the registry, e.g. ``crossllm.modeling``, does not import
+        so a module that only needs the registry, e.g. ``crossllm.model.modeling``, does not import
         every plug-in with itself, and a lookup still sees all of them."""
         self.kind = kind
         self.how_to_add = how_to_add

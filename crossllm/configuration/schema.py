@@ -14,7 +14,7 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
-from .errors import ConfigError
+from ..errors import ConfigError
 from .method_registry import METHODS, method_names, specs
 
 NICO_REST_POSE = [0.0, -20.0, 0.0, -100.0, 0.0, 0.0, 20.0, 0.0, 100.0, 0.0]
@@ -47,7 +47,7 @@ class ActionConfig:
     horizon: Optional[int] = None
     # "lstm": PTAE's step-wise decoder, each step reading that step's vision (the recorded
     # protocol); "chunk": the whole horizon at once from the command and the first frame
-    # (crossllm/chunk.py; the scene protocol's, docs/recipe.md)
+    # (crossllm/action/chunk.py; the scene protocol's, docs/recipe.md)
     decoder: str = "lstm"
     chunk_hidden: int = 512
     # what of the CMT the action decoder reads, mean-pooled over the prompt: its "output" x, or
@@ -66,7 +66,7 @@ class ActionConfig:
     # supervised by the verb (train.verb_weight), so that it cannot bind colours to motions
     chunk_verbs: int = 0
     # the action encoder reads the joints only, and the CMT one more token: the colour the
-    # chunk decoder's reader sees where the observed joints went (crossllm/scene_token.py);
+    # chunk decoder's reader sees where the observed joints went (crossllm/action/scene_token.py);
     # describe then names colours at positions training never showed them (docs/recipe.md)
     scene_token: bool = False
 

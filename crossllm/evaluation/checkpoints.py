@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from crossllm.checkpoint import is_checkpoint, read_meta, valid_checkpoints
-from crossllm.config import ModelConfig, RunConfig, from_dict
+from crossllm.training.checkpoint import is_checkpoint, read_meta, valid_checkpoints
+from crossllm.configuration.config import ModelConfig, RunConfig, from_dict
 from crossllm.evaluation.common import EvaluationError
 
 

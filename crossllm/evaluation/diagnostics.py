@@ -16,9 +16,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .evaluation.common import select_indices
-from .evaluation.sensitivity import partners
-from .evaluation.signals_eval import task_batch
+from .common import select_indices
+from .sensitivity import partners
+from .signals_eval import task_batch
 
 
 def residual_ratio(hidden: torch.Tensor, lower: torch.Tensor, mask: torch.Tensor) -> float:

@@ -107,7 +107,7 @@ def render_report(metrics: dict, files: list[str], examples: dict[tuple[str, str
         out += _table(header, rows) + [""]
         if len(rows) > len(ev["signals"]):
             out += ["Execute reads the command and the first frame only (the scene protocol, "
-                    "`crossllm/scene.py`). *Execute, recorded protocol*: the same model given PTAE's "
+                    "`crossllm/action/scene.py`). *Execute, recorded protocol*: the same model given PTAE's "
                     "inputs, the first frame repeated for the recording's length and the recorded "
                     "vision at every decoder step; those carry the answer (the length narrows the "
                     "action, the vision shows the motion).", ""]

@@ -21,13 +21,13 @@ from crossllm.adapters.budgets import hf_generate, row_budgets, take_budgets
 from crossllm.adapters.drafted import clip
 from crossllm.adapters.greedy import eos_ids
 from crossllm.adapters.split_states import SplitStates
-from crossllm.checkpoint import llm_fingerprint
+from crossllm.training.checkpoint import llm_fingerprint
 from crossllm.data.fetch import default_cache_dir
 from crossllm.evaluation.common import write_json
 from crossllm.evaluation.metrics import bleu2, exact_match
 from crossllm.evaluation.signals_eval import length_order, stop_kwargs
-from crossllm.lower_memo import read_states, write_states
-from crossllm.modeling import generate_in_chunks
+from crossllm.model.lower_memo import read_states, write_states
+from crossllm.model.modeling import generate_in_chunks
 
 
 @torch.no_grad()

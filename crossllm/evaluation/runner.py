@@ -16,10 +16,10 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from crossllm.checkpoint import load_trainable_state, read_meta
-from crossllm.config import RunConfig
+from crossllm.training.checkpoint import load_trainable_state, read_meta
+from crossllm.configuration.config import RunConfig
 from crossllm.data import DataError, load_dataset, resolve_data_root
-from crossllm.factory import load_checkpoint
+from crossllm.model.factory import load_checkpoint
 from crossllm.evaluation.checkpoints import find_checkpoints, run_config_of, same_model, training_info
 from crossllm.evaluation.common import EvaluationError, joint_range, parse_split, select_indices
 from crossllm.evaluation.retention import retention_metrics, unsplit_reference

@@ -10,13 +10,13 @@ import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .action_io import Normalizers
-from .checkpoint import is_checkpoint, llm_fingerprint, load_trainable_state, read_meta, verify
-from .errors import CheckpointError
-from .hub import checkpoint_from_hub
+from ..action.io import Normalizers
+from ..training.checkpoint import is_checkpoint, llm_fingerprint, load_trainable_state, read_meta, verify
+from ..errors import CheckpointError
+from ..training.hub import checkpoint_from_hub
 from .loading import ResolvedLLM, load_llm
-from .method_registry import METHODS, spec_of_model
-from .schema import ModelConfig, from_dict
+from ..configuration.method_registry import METHODS, spec_of_model
+from ..configuration.schema import ModelConfig, from_dict
 
 if TYPE_CHECKING:
     from .modeling import CrossModel

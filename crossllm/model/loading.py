@@ -20,8 +20,8 @@ from urllib.parse import urlparse
 import torch
 from safetensors import SafetensorError
 
-from .data.fetch import default_cache_dir
-from .errors import ModelLoadError
+from ..data.fetch import default_cache_dir
+from ..errors import ModelLoadError
 
 DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
 
@@ -210,7 +210,7 @@ def _keep_converted(directory: Path, model, tokenizer) -> None:
     a directory without the mark is never read). A cache that cannot be written only costs time."""
     from safetensors.torch import save_file
 
-    from .checkpoint import write_atomic_dir
+    from ..training.checkpoint import write_atomic_dir
 
     def write(tmp: Path) -> None:
         # HF refuses save_pretrained on a model loaded from GGUF (it counts as quantised): the

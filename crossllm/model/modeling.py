@@ -16,18 +16,18 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from .action import ActionBatch
-from .chunk import ChunkReadout
-from .action_io import Normalizers, make_action_batch
-from .adapters import adapter_for
-from .adapters.budgets import take_budgets
+from ..action.lstm import ActionBatch
+from ..action.chunk import ChunkReadout
+from ..action.io import Normalizers, make_action_batch
+from ..adapters import adapter_for
+from ..adapters.budgets import take_budgets
 from . import factory
-from .checkpoint import save_checkpoint
+from ..training.checkpoint import save_checkpoint
 from .loading import ResolvedLLM
 from .lower_memo import LowerMemo
-from .method_registry import spec_of_model
-from .scene import execute_prompt, observation_batch
-from .schema import ModelConfig
+from ..configuration.method_registry import spec_of_model
+from ..action.scene import execute_prompt, observation_batch
+from ..configuration.schema import ModelConfig
 from .text import TextBatch, encode
 
 
@@ -52,7 +52,7 @@ class CrossOutput:
 class CrossModel(nn.Module):
     """A method's model: subclass it, build the trainable parts in :meth:`_build_modules`,
     implement :meth:`forward` and :meth:`generate_text`, and register the class with its config
-    (``crossllm.method_registry.register_method``)."""
+    (``crossllm.configuration.method_registry.register_method``)."""
 
     # DDP must look for parameters without a gradient when some signal leaves some trainable
     # parameters out of the loss (LoRA above the split and the translate h-vector loss)
@@ -96,7 +96,7 @@ class CrossModel(nn.Module):
 
     def save_pretrained(self, directory: str | Path) -> Path:
         """Write the trainable weights (safetensors), a JSON config naming the base LLM and a
-        model card (``README.md``, ``crossllm/hub.py``)."""
+        model card (``README.md``, ``crossllm/training/hub.py``)."""
         return save_checkpoint(self, directory)
 
     def push_to_hub(self, repo_id: str, *, token: str | None = None, private: bool | None = None,
@@ -106,7 +106,7 @@ class CrossModel(nn.Module):
         Offline it fails at once, naming the cause."""
         import tempfile
 
-        from .hub import push_to_hub
+        from ..training.hub import push_to_hub
 
         with tempfile.TemporaryDirectory() as tmp:
             path = self.save_pretrained(Path(tmp) / "checkpoint")
@@ -280,7 +280,7 @@ class CrossModel(nn.Module):
         ``observations``: per command, the robot's current frame only, ``(joints_deg (J,),
         vision (V,))`` or a mapping with ``joints``/``vision`` (lerobot's ``observation.state``/
         ``observation.environment_state`` too). Nothing recorded later is read: this is the
-        scene protocol (``crossllm/scene.py``), what a robot has when it is told what to do.
+        scene protocol (``crossllm/action/scene.py``), what a robot has when it is told what to do.
         ``commands``: "push red" or "execute: push red"."""
         commands = [commands] if isinstance(commands, str) else list(commands)
         if len(commands) != len(observations):

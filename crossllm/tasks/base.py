@@ -16,9 +16,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from ..action import ActionBatch
-from ..registry import Registry
-from ..text import IGNORE
+from ..action.lstm import ActionBatch
+from ..configuration.registry import Registry
+from ..model.text import IGNORE
 
 TASKS: Registry[type["Task"]] = Registry(
     "task", "To add one, subclass crossllm.tasks.Task and decorate it with @register_task('<name>').")

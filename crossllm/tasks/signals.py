@@ -7,9 +7,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ..action import ActionBatch
-from ..action_io import pad_sequences
-from ..scene import EXECUTE_PROMPT, held_to, scene_batch
+from ..action.lstm import ActionBatch
+from ..action.io import pad_sequences
+from ..action.scene import EXECUTE_PROMPT, held_to, scene_batch
 
 # The default translate prompt is a family fact: ``SplitAdapter.translate_prompt``.
 
@@ -99,7 +99,7 @@ def signal_action(model, signal: str, samples, describe_action: str = "hold",
 
 
 def scene_action(model, signal: str, samples, describe_action: str = "hold") -> tuple[ActionBatch, Tensor]:
-    """The scene protocol (``crossllm/scene.py``): every decoder starts at the first frame and
+    """The scene protocol (``crossllm/action/scene.py``): every decoder starts at the first frame and
     reads that frame's vision (translate: none) for ``model.action.horizon`` steps; targets
     are held at their last pose to the horizon. Execute's and repeat language's encoders see
     the first frame alone; describe's and repeat action's the observed action, as before."""

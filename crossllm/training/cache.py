@@ -22,7 +22,7 @@ from torch import Tensor
 from torch.nn.utils.rnn import pad_sequence
 
 from .checkpoint import llm_fingerprint
-from .text import TextBatch
+from ..model.text import TextBatch
 
 
 def weights_digest(module: torch.nn.Module) -> str:

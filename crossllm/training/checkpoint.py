@@ -4,7 +4,7 @@ LLM, a method's extra files, and the trainer's optimizer / sampler / RNG state.
 Written to a temporary directory and renamed, with a manifest of sizes and SHA-256
 hashes, so a crash never leaves a half-written checkpoint that looks valid; readers verify
 that manifest and skip damaged checkpoints. Nothing is ever unpickled (safetensors and
-JSON only). Building a model from a checkpoint is :func:`crossllm.factory.load_checkpoint`.
+JSON only). Building a model from a checkpoint is :func:`crossllm.model.factory.load_checkpoint`.
 """
 from __future__ import annotations
 
@@ -23,11 +23,11 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
-from . import __version__
-from .adapters import adapter_for
-from .errors import CheckpointError
+from .. import __version__
+from ..adapters import adapter_for
+from ..errors import CheckpointError
 from .hub import CARD_NAME, write_card
-from .schema import to_dict
+from ..configuration.schema import to_dict
 
 CONFIG_NAME = "crossllm_config.json"
 WEIGHTS_NAME = "model.safetensors"

@@ -30,15 +30,15 @@ from typing import Any, ClassVar, Optional
 import torch
 import yaml
 
-from .config import RunConfig, apply_overrides, from_dict, to_dict
-from .errors import ConfigError
-from .evaluation.common import parse_split, write_json
-from .evaluation.compare_report import write_report
-from .evaluation.retention import generate_unsplit_batched, retention_metrics
-from .evaluation.robustness import load_patterns
-from .evaluation.runner import Evaluator, load_eval_dataset
-from .evaluation.signals_eval import token_budgets
-from .method_registry import METHODS, method_names
+from ..configuration.config import RunConfig, apply_overrides, from_dict, to_dict
+from ..errors import ConfigError
+from ..evaluation.common import parse_split, write_json
+from ..evaluation.compare_report import write_report
+from ..evaluation.retention import generate_unsplit_batched, retention_metrics
+from ..evaluation.robustness import load_patterns
+from ..evaluation.runner import Evaluator, load_eval_dataset
+from ..evaluation.signals_eval import token_budgets
+from ..configuration.method_registry import METHODS, method_names
 from .train import Trainer
 
 # Keys a per-method override may not change: they define the shared budget and the data.

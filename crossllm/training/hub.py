@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from .errors import CheckpointError, ModelLoadError
+from ..errors import CheckpointError, ModelLoadError
 
 CARD_NAME = "README.md"
 EVAL_BEGIN = "<!-- crossllm-eval-begin -->"
@@ -40,7 +40,7 @@ def model_card(meta: dict[str, Any], repo_id: str | None = None) -> str:
     action = model.get("action", {})
     tags = ["crossllm", "robotics", "language-conditioned-manipulation", method,
             f"split-{model.get('split')}", task.get("name", "nico")]
-    from .loading import ALIAS_HUB_IDS
+    from ..model.loading import ALIAS_HUB_IDS
 
     hub_base = ALIAS_HUB_IDS.get(base["name"], base["name"])
     front = ["---", "library_name: crossllm"]
@@ -135,7 +135,7 @@ def push_to_hub(directory: str | os.PathLike, repo_id: str, *, token: str | None
     from huggingface_hub import HfApi
 
     from .checkpoint import STATE_TENSORS, is_checkpoint, read_meta, verify
-    from .loading import _hub_reachable
+    from ..model.loading import _hub_reachable
 
     directory = Path(directory)
     if not is_checkpoint(directory):
@@ -174,7 +174,7 @@ def checkpoint_from_hub(repo_id: str, revision: str | None = None) -> Path | Non
     from huggingface_hub.errors import EntryNotFoundError, LocalEntryNotFoundError, RepositoryNotFoundError
 
     from .checkpoint import CONFIG_NAME
-    from .loading import _hub_reachable
+    from ..model.loading import _hub_reachable
 
     online = _hub_reachable()
     try:

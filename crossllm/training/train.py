@@ -20,17 +20,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .action_io import Normalizers
+from ..action.io import Normalizers
 from .cache import LowerCache
 from .checkpoint import (load_trainable_state, read_meta, restore_training_state, save_checkpoint, training_state,
                          valid_checkpoints)
-from .config import RunConfig, from_dict, to_dict
-from .data import DataError, fit_normalizers, load_dataset, resolve_data_root
-from .diagnostics import ActionProbe
-from .errors import CheckpointError, ConfigError, CrossLLMError
-from .factory import build_model
-from .method_registry import METHODS
-from .tasks import TASKS
+from ..configuration.config import RunConfig, from_dict, to_dict
+from ..data import DataError, fit_normalizers, load_dataset, resolve_data_root
+from ..evaluation.diagnostics import ActionProbe
+from ..errors import CheckpointError, ConfigError, CrossLLMError
+from ..model.factory import build_model
+from ..configuration.method_registry import METHODS
+from ..tasks import TASKS
 
 
 class TrainingError(CrossLLMError, RuntimeError):

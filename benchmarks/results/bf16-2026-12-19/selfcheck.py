@@ -9,11 +9,11 @@ import json
 import time
 from pathlib import Path
 
-from crossllm.config import load_config
+from crossllm.configuration.config import load_config
 from crossllm.evaluation.retention import _generate_unsplit_batched
 from crossllm.evaluation.runner import load_eval_dataset
 from crossllm.evaluation.signals_eval import task_batch
-from crossllm.factory import build_model
+from crossllm.model.factory import build_model
 from crossllm.tasks import TASKS
 
 out = {}

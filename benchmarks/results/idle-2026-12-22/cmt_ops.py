@@ -3,7 +3,7 @@ forward + backward median, then the top ops by self CPU time (dropout is aten::b
     python benchmarks/results/idle-2026-12-22/cmt_ops.py"""
 import torch, time
 from torch.profiler import profile, ProfilerActivity
-from crossllm.cmt import CrossmodalTransformer
+from crossllm.model.cmt import CrossmodalTransformer
 torch.manual_seed(0)
 B, L, T = 64, 45, 50
 cmt = CrossmodalTransformer(512, 512, 512, 1, 4, 1024, 0.25, "random")

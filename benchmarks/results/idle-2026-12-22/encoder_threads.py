@@ -1,7 +1,7 @@
 """The action encoder (SmolLM2 shipped size: 20 rows of CLANT lengths) on 2 threads and on 1: does it use both cores?
     python benchmarks/results/idle-2026-12-22/encoder_threads.py"""
 import time, torch, sys
-import crossllm.action as A
+import crossllm.action.lstm as A
 torch.manual_seed(0)
 enc = A.ActionEncoder(40, 256, 2)
 lengths = torch.tensor([85, 85, 85, 60, 60, 60, 60, 60, 50, 40, 40, 40, 40, 40, 40, 40, 85, 60, 50, 40])

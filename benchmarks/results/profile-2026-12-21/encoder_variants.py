@@ -5,7 +5,7 @@ import time
 
 import torch
 
-import crossllm.action as A
+import crossllm.action.lstm as A
 
 torch.manual_seed(0)
 enc = A.ActionEncoder(40, 256, 2)

@@ -13,8 +13,8 @@ import time
 sys.path.insert(0, "benchmarks")
 from train_throughput import prefill  # noqa: E402
 
-from crossllm.config import load_config  # noqa: E402
-from crossllm.train import Trainer  # noqa: E402
+from crossllm.configuration.config import load_config  # noqa: E402
+from crossllm.training.train import Trainer  # noqa: E402
 
 trainer = Trainer(load_config("configs/smollm2-135m.yaml", ["train.device=cpu", "out=/tmp/crossllm-translate-cache"]),
                   progress=False)

@@ -1,5 +1,5 @@
 """``cmt``: the CMT + action encoder/decoder (CrossT5); the LLM is frozen."""
-from ...method_registry import register_method
+from ...configuration.method_registry import register_method
 from .config import CMTConfig, CMTModelConfig
 from .model import CMTModel
 

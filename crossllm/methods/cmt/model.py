@@ -12,12 +12,12 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from ...action import ActionBatch, ActionEncoder, build_action_decoder
-from ...chunk import ChunkReadout
-from ...cmt import ActionMemory, CrossmodalTransformer
-from ...modeling import CrossModel, CrossOutput, generate_in_chunks
-from ...scene_token import SceneToken
-from ...text import IGNORE, TextBatch
+from ...action.lstm import ActionBatch, ActionEncoder, build_action_decoder
+from ...action.chunk import ChunkReadout
+from ...model.cmt import ActionMemory, CrossmodalTransformer
+from ...model.modeling import CrossModel, CrossOutput, generate_in_chunks
+from ...action.scene_token import SceneToken
+from ...model.text import IGNORE, TextBatch
 
 
 class _PositionTracker:
@@ -91,7 +91,7 @@ class CMTModel(CrossModel):
         # through the CMT alone the command barely moves its pooled output (docs/recipe.md)
         self.action_decoder = build_action_decoder(self.cmt.width, a,
                                                    self.adapter.hidden_size if a.decoder == "chunk" else 0)
-        if a.scene_token:  # the colour of the moved cube as one more memory token (crossllm/scene_token.py)
+        if a.scene_token:  # the colour of the moved cube as one more memory token (crossllm/action/scene_token.py)
             self.scene_token = SceneToken(a.vision_dim, a.joint_dim, a.chunk_slots, a.chunk_colours,
                                           self.action_encoder.output_size)
 

@@ -1,5 +1,5 @@
 """``lora-early-fusion``: action soft prompts before the input + LoRA on the whole LLM (CrossT5 Fig. 1a)."""
-from ...method_registry import register_method
+from ...configuration.method_registry import register_method
 from .config import EarlyFusionLoRAConfig, EarlyFusionModelConfig
 from .model import EarlyFusionModel
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ...schema import ModelConfig, check
+from ...configuration.schema import ModelConfig, check
 from ..lora.config import LoRAConfig
 
 

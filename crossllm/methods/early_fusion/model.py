@@ -20,10 +20,10 @@ from typing import Callable, Iterator, Sequence
 import torch
 from torch import Tensor, nn
 
-from ...action import ActionBatch, ActionEncoder, build_action_decoder
+from ...action.lstm import ActionBatch, ActionEncoder, build_action_decoder
 from ...adapters.budgets import hf_generate
-from ...modeling import CrossModel, CrossOutput, generate_in_chunks
-from ...text import TextBatch
+from ...model.modeling import CrossModel, CrossOutput, generate_in_chunks
+from ...model.text import TextBatch
 from ..lora.mixin import LoRAMixin
 
 

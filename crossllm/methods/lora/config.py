@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Optional
 
-from ...schema import check
+from ...configuration.schema import check
 from ..cmt.config import CMTModelConfig
 
 

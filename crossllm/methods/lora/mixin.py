@@ -19,7 +19,7 @@ from typing import Iterator
 from safetensors.torch import load_file, save_file
 
 from ...errors import CheckpointError, ConfigError
-from ...modeling import count_parameters
+from ...model.modeling import count_parameters
 
 LORA_DIR = "lora"
 ADAPTER_WEIGHTS = "adapter_model.safetensors"
