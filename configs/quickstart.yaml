@@ -5,7 +5,8 @@
 model:
   llm: smollm2-135m-instruct
   split: 15
-  action: {decoder: chunk, chunk_context: change, chunk_slots: 3}  # the scene protocol's decoder (docs/recipe.md)
+  # the scene protocol's decoder, its pointer reading the colours, and describe's scene token (docs/recipe.md)
+  action: {decoder: chunk, chunk_context: change, chunk_slots: 3, chunk_colours: 6, chunk_verbs: 4, scene_token: true}
   cmt: {null_baseline: true, residual_init: random, dropout: 0.0}
 data: {source: auto, vision_scaling: standard, vision_gain: 6.0}
 task:
@@ -17,7 +18,7 @@ train:
   max_steps: 400
   batch_size: 16
   lr: 3.0e-4
-  lr_scale: {cmt.residual: 10.0, action_decoder: 10.0, action_encoder: 2.0, cmt.action_in: 2.0}
+  lr_scale: {cmt.residual: 10.0, action_decoder: 10.0, action_encoder: 2.0, cmt.action_in: 2.0, scene_token: 10.0}
   loss: mixed
   schedule: cosine
   warmup_steps: 20

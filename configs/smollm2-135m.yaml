@@ -26,6 +26,9 @@ model:
     # describe reads the colour the same reader sees where the joints went, as one CMT token;
     # the action encoder reads the joints only (crossllm/action/scene_token.py)
     scene_token: true
+    # the command's frozen states averaged over its tokens, not the last token's ("push the red
+    # cube" ends in "cube"; docs/recipe.md)
+    command_pool: mean
   cmt:
     # W·(x(action) − x(no action)): translate's at-rest input leaves the LLM exactly itself
     # (retention by construction), and no action-independent soft prompt can be learned

@@ -14,17 +14,17 @@ import pytest
 import torch
 
 from crossllm import load_config
-from crossllm.chunk import ChunkDecoder
+from crossllm.action.chunk import ChunkDecoder
 from crossllm.data import make_synthetic
 from crossllm.data.normalize import fit_normalizers
 from crossllm.data.splits import apply_split_scheme
 from crossllm.errors import ConfigError
 from crossllm.evaluation.judge import SampleContext
 from crossllm.evaluation.signals_eval import make_judge
-from crossllm.scene_token import SceneToken
+from crossllm.action.scene_token import SceneToken
 from crossllm.tasks.base import masked_mse, readout_losses
 from crossllm.tasks.signals import signal_action
-from crossllm.train import build
+from crossllm.training.train import build
 
 HORIZON = 85
 

@@ -54,6 +54,10 @@ class ActionConfig:
     # (with cmt.null_baseline) the "change" x(action) − x(no action), which drops the part every
     # prompt of a signal shares (docs/recipe.md)
     chunk_context: str = "output"
+    # which frozen states of the command the chunk decoder reads: the prompt's "last" token's,
+    # or the "mean" over its tokens (a rephrased command ends in other words: "push the red
+    # cube" ends in "cube", whose state need not say red; docs/recipe.md)
+    command_pool: str = "last"
     # how many things of the scene a command can name (CLANT: 3 cube positions); > 0: the chunk
     # decoder points at one of them, supervised by the position the demonstration manipulated
     # (train.pointer_weight), and reads the scene through that pointer only (docs/recipe.md)
@@ -94,6 +98,8 @@ class ActionConfig:
         check(not self.scene_token or (self.decoder == "chunk" and self.chunk_colours),
               "action.scene_token needs action.decoder: chunk with action.chunk_slots and action.chunk_colours > 0 "
               "(the token reads the chunk decoder's scene reader)")
+        check(self.command_pool in ("last", "mean"),
+              f"action.command_pool must be last or mean, got {self.command_pool!r}")
         check(self.chunk_context in ("output", "change"),
               f"action.chunk_context must be output or change, got {self.chunk_context!r}")
 

@@ -96,12 +96,17 @@ class CMTModel(CrossModel):
                                           self.action_encoder.output_size)
 
     def command_state(self, low: Tensor, prompt_mask: Tensor) -> Tensor:
-        """(B, hidden): the frozen states at the split of each prompt's last token (through
-        the CMT's query norm), what the chunk decoder reads of the command. Decoder-only: it
-        has read the whole prompt; encoder-decoder: the encoder's state of the prompt's end."""
-        steps = torch.arange(prompt_mask.shape[1], device=prompt_mask.device)
-        last = (prompt_mask.long() * (steps + 1)).argmax(1)  # left or right padding
-        state = low[torch.arange(low.shape[0], device=low.device), last]
+        """(B, hidden): the frozen states at the split of each prompt's last token, or their
+        mean over the prompt (``model.action.command_pool``), through the CMT's query norm:
+        what the chunk decoder reads of the command. Decoder-only: the last token has read the
+        whole prompt; encoder-decoder: the encoder's state of the prompt's end."""
+        if self.config.action.command_pool == "mean":
+            w = prompt_mask.unsqueeze(-1).to(low.dtype)
+            state = (low * w).sum(1) / w.sum(1).clamp(min=1.0)
+        else:
+            steps = torch.arange(prompt_mask.shape[1], device=prompt_mask.device)
+            last = (prompt_mask.long() * (steps + 1)).argmax(1)  # left or right padding
+            state = low[torch.arange(low.shape[0], device=low.device), last]
         return (state if self.cmt.query_norm is None else self.cmt.query_norm(state)).float()
 
     @torch.no_grad()
