@@ -153,6 +153,10 @@ class TrainConfig:
     scene_weight: float = 0.1
     # ... of its verb bottleneck's (model.action.chunk_verbs > 0): which motion the command names
     verb_weight: float = 0.1
+    # the chunk decoder draws the demonstration's own cube and verb in training (teacher
+    # forcing), not its pointer's and verb head's guesses: early guesses are often wrong, and
+    # a chunk trained on them learns blends (the quickstart's 500 steps: docs/recipe.md)
+    teacher_readout: bool = False
     eval_every: float = 0.0  # in epochs; 0: only at the end
     probe_size: int = 16  # test samples of the action-pathway probe run at each eval (0: off; crossllm.evaluation.diagnostics)
     save_every: float = 0.0  # in epochs; 0: only at the end

@@ -214,9 +214,10 @@ class CrossModel(nn.Module):
             self._lower_memo = None
 
     def forward(self, text: TextBatch, action: ActionBatch, lower: Tensor | None = None,
-                logits: bool | str = True, joints: bool = True) -> "CrossOutput":
+                logits: bool | str = True, joints: bool = True, teacher=None) -> "CrossOutput":
         """``logits``: True for all positions, False for none, ``"labelled"`` for the rows that
-        predict a label only (a method may return all of them instead)."""
+        predict a label only (a method may return all of them instead). ``teacher``: the
+        (slot, verb) targets a chunk decoder reads in training (``train.teacher_readout``)."""
         raise NotImplementedError
 
     # ------------------------------------------------------------------ actions

@@ -124,7 +124,11 @@ class Task(ABC):
         lower = lower_fn(text) if lower_fn is not None else None
         forward = forward or model
         want = "labelled" if batch.language_loss == "ce" else False
-        out = forward(text, batch.action.to(model.device), lower=lower, logits=want)
+        extra = {}
+        if tc.teacher_readout and (batch.pointer_target is not None or batch.verb_target is not None):
+            extra["teacher"] = tuple(None if t is None else t.to(model.device)
+                                     for t in (batch.pointer_target, batch.verb_target))
+        out = forward(text, batch.action.to(model.device), lower=lower, logits=want, **extra)
         if batch.language_loss == "ce":
             l_lang = language_ce(out.logits, text.labels, model.is_encoder_decoder, out.logit_labels)
         elif batch.language_loss == "mse":

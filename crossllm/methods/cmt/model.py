@@ -181,7 +181,7 @@ class CMTModel(CrossModel):
         return memory
 
     def forward(self, text: TextBatch, action: ActionBatch, lower: Tensor | None = None,
-                logits: bool | str = True, joints: bool = True) -> CrossOutput:
+                logits: bool | str = True, joints: bool = True, teacher=None) -> CrossOutput:
         """``logits``: True for all positions, False for none, ``"labelled"`` for the rows that
         predict a label only (training's cross-entropy needs no more)."""
         low = self.lower(text.input_ids, text.attention_mask) if lower is None else lower
@@ -196,6 +196,8 @@ class CMTModel(CrossModel):
                 if hasattr(self.action_decoder, "words") else {}
             if hasattr(self.action_decoder, "slot_keys"):
                 extra["return_readout"] = True
+                if teacher is not None:  # (slot, verb) targets: train.teacher_readout
+                    extra["teacher"] = teacher
             traj = self.action_decoder(pooled, action.first_joints, action.decoder_vision, action.output_steps,
                                        action.out_lengths - 1, **extra)
             if "return_readout" in extra:

@@ -133,7 +133,7 @@ class EarlyFusionModel(LoRAMixin, CrossModel):
         return hidden
 
     def forward(self, text: TextBatch, action: ActionBatch, lower: Tensor | None = None,
-                logits: bool = True, joints: bool = True) -> CrossOutput:
+                logits: bool = True, joints: bool = True, teacher=None) -> CrossOutput:
         low = self.lower(text.input_ids, text.attention_mask) if lower is None else lower
         embeds, mask, pool, text_at = self._fuse(text, self.soft_prompts(action))
         want_logits = logits and (text.labels is not None or not self.is_encoder_decoder)
@@ -147,6 +147,8 @@ class EarlyFusionModel(LoRAMixin, CrossModel):
         traj = readout = None
         if joints:
             extra = {"return_readout": True} if hasattr(self.action_decoder, "slot_keys") else {}
+            if extra and teacher is not None:  # (slot, verb) targets: train.teacher_readout
+                extra["teacher"] = teacher
             traj = self.action_decoder(pooled, action.first_joints, action.decoder_vision,
                                        action.output_steps, action.out_lengths - 1, **extra)
             if extra:
