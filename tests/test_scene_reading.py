@@ -133,7 +133,7 @@ def reading(tiny_dir):
     cfg = load_config(None, [f"model.llm={tiny_dir('llama')}", "data.source=synthetic", "model.action.decoder=chunk",
                              "model.action.chunk_slots=3", "model.action.chunk_colours=6",
                              "model.action.chunk_verbs=4", "model.action.scene_token=true",
-                             "task.describe_action=trajectory"])
+                             "task.describe_action=trajectory", "model.cmt.residual_init=random"])
     return build(cfg, dataset=make_synthetic(n_arrangements=4))
 
 

@@ -78,8 +78,8 @@ class ChunkDecoder(nn.Module):
         """(B, V) first-frame vision -> (B, slots, colours) logits of the colour at each slot."""
         return self.reader(vision0).view(len(vision0), self.slot_values.shape[0], -1)
 
-    def _point(self, c: Tensor, e: Tensor, scene: Tensor | None, chosen: Tensor | None = None
-               ) -> tuple[Tensor, Tensor]:
+    def _point(self, c: Tensor, e: Tensor, scene: Tensor | None, chosen: Tensor | None = None,
+               bias: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """Which thing of the scene the command names, as a learned embedding of that slot.
         Without it the decoder blends the motions of two cubes in proportion to how sure it
         is of the colours; a softmax over slots saturates, and the blend goes.
@@ -96,18 +96,23 @@ class ChunkDecoder(nn.Module):
         else:
             keys = self.slot_keys(e).view(e.shape[0], -1, e.shape[-1])  # (B, S, film)
         score = torch.einsum("bf,bsf->bs", self.slot_query(c), keys) / keys.shape[-1] ** 0.5
+        if bias is not None:
+            score = score + bias.to(score.dtype)
         weights = torch.softmax(score, -1) if chosen is None else \
             F.one_hot(chosen.to(score.device), score.shape[-1]).to(score.dtype)  # the teacher's slot
         return weights @ self.slot_values.to(c.dtype), score
 
     def forward(self, context: Tensor, first_joints: Tensor, vision: Tensor, steps: int,
                 lengths: Tensor | None = None, command: Tensor | None = None,
-                return_readout: bool = False, teacher: tuple[Tensor | None, Tensor | None] | None = None
-                ) -> Tensor | tuple[Tensor, ChunkReadout]:
+                return_readout: bool = False, teacher: tuple[Tensor | None, Tensor | None] | None = None,
+                observed: tuple[Tensor, Tensor | None] | None = None) -> Tensor | tuple[Tensor, ChunkReadout]:
         """``return_readout``: also what the decoder read (:class:`ChunkReadout`). ``teacher``:
         (B,) slot and (B,) verb indices (each or both None) that the chunk reads in place of its
         pointer's and verb head's choices, as a decoder is fed the target tokens in training
-        (``train.teacher_readout``); their logits are still returned for their losses."""
+        (``train.teacher_readout``); their logits are still returned for their losses.
+        ``observed``: (B, slots) and (B, verbs) logits (or None) of an observed motion, added to
+        the pointer's and the verb head's (``model.action.observed_readout``; zero where there
+        is no motion to observe)."""
         if steps > self.horizon - 1:
             raise ValueError(f"the chunk decoder predicts {self.horizon - 1} steps after the first "
                              f"(action.horizon = {self.horizon}), {steps} were asked for")
@@ -122,7 +127,8 @@ class ChunkDecoder(nn.Module):
         else:
             e = self.scene(torch.cat([vision[:, 0], first_joints], -1).to(c.dtype))
         if hasattr(self, "slot_keys"):  # the scene reaches the chunk only through the pointer
-            e, pointer = self._point(c, e, scene, None if teacher is None else teacher[0])
+            e, pointer = self._point(c, e, scene, None if teacher is None else teacher[0],
+                                     None if observed is None else observed[0])
             if scene is not None:
                 e = e + self.pose(first_joints.to(c.dtype))
         verb = None
@@ -132,6 +138,8 @@ class ChunkDecoder(nn.Module):
             # successful with the pointer right for 100 %, 91.7 % through this bottleneck;
             # benchmarks/scene_decoder.py). The pointer has taken what the colour says.
             verb = self.verb_head(c)
+            if observed is not None and observed[1] is not None:
+                verb = verb + observed[1].to(verb.dtype)
             weights = torch.softmax(verb.detach(), -1) if teacher is None or teacher[1] is None \
                 else F.one_hot(teacher[1].to(verb.device), verb.shape[-1]).to(verb.dtype)
             c = weights @ self.verb_values.to(c.dtype)

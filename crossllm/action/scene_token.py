@@ -18,12 +18,14 @@ from torch import Tensor, nn
 
 
 class SceneToken(nn.Module):
-    """``forward(features, lengths, scene_logits) -> (token (B, width), moved_logits (B, slots))``."""
+    """``forward(features, lengths, scene_logits) -> (token (B, width), motion logits (B, slots +
+    verbs))``: where the observed joints went, then (``verbs`` > 0) which of the verbs they did."""
 
-    def __init__(self, vision_dim: int, joint_dim: int, slots: int, colours: int, width: int, hidden: int = 64):
+    def __init__(self, vision_dim: int, joint_dim: int, slots: int, colours: int, width: int, hidden: int = 64,
+                 verbs: int = 0):
         super().__init__()
-        self.vision_dim = vision_dim
-        self.moved = nn.Sequential(nn.Linear(3 * joint_dim, hidden), nn.GELU(), nn.Linear(hidden, slots))
+        self.vision_dim, self.slots = vision_dim, slots
+        self.moved = nn.Sequential(nn.Linear(3 * joint_dim, hidden), nn.GELU(), nn.Linear(hidden, slots + verbs))
         self.embed = nn.Linear(colours, width)
 
     def blind(self, features: Tensor) -> Tensor:
@@ -43,8 +45,9 @@ class SceneToken(nn.Module):
         return self.moved(torch.cat([last, change.abs().amax(1), mean], -1))
 
     def forward(self, features: Tensor, lengths: Tensor, scene_logits: Tensor) -> tuple[Tensor, Tensor]:
-        moved = self.moved_logits(features, lengths)
+        motion = self.moved_logits(features, lengths)
+        moved = motion[:, :self.slots]
         # each trained by its own cross-entropy; the language loss must not teach them a prior
         colour = torch.einsum("bs,bsk->bk", torch.softmax(moved.detach().float(), -1),
                               torch.softmax(scene_logits.detach().float(), -1))
-        return self.embed(colour.to(self.embed.weight.dtype)), moved
+        return self.embed(colour.to(self.embed.weight.dtype)), motion

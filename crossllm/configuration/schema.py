@@ -73,6 +73,10 @@ class ActionConfig:
     # chunk decoder's reader sees where the observed joints went (crossllm/action/scene_token.py);
     # describe then names colours at positions training never showed them (docs/recipe.md)
     scene_token: bool = False
+    # with scene_token: where the chunk decoder can see an observed motion (describe, repeat
+    # action), its pointer and verb also read where the joints went and what they did (the scene
+    # token's head), not the CMT's pooled output alone, which learns that slowly (docs/recipe.md)
+    observed_readout: bool = False
 
     def output_horizon(self) -> int:
         return self.max_steps if self.horizon is None else self.horizon
@@ -98,6 +102,8 @@ class ActionConfig:
         check(not self.scene_token or (self.decoder == "chunk" and self.chunk_colours),
               "action.scene_token needs action.decoder: chunk with action.chunk_slots and action.chunk_colours > 0 "
               "(the token reads the chunk decoder's scene reader)")
+        check(not self.observed_readout or self.scene_token,
+              "action.observed_readout needs action.scene_token: true (its head reads the observed motion)")
         check(self.command_pool in ("last", "mean"),
               f"action.command_pool must be last or mean, got {self.command_pool!r}")
         check(self.chunk_context in ("output", "change"),

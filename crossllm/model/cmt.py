@@ -48,7 +48,8 @@ class ActionMemory:
     # the memory of the "no action" input (rest pose, no vision) of the same lengths: with it
     # the CMT writes W·(x(action) − x(no action)) (cmt.null_baseline)
     baseline: "ActionMemory | None" = None
-    # (B, slots) which scene position the observed action moved (model.action.scene_token)
+    # (B, slots [+ verbs]) where the observed action went and (observed_readout) which verb it did
+    # (model.action.scene_token)
     moved: Tensor | None = None
 
     def expand(self, batch: int) -> "ActionMemory":

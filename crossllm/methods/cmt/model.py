@@ -93,7 +93,8 @@ class CMTModel(CrossModel):
                                                    self.adapter.hidden_size if a.decoder == "chunk" else 0)
         if a.scene_token:  # the colour of the moved cube as one more memory token (crossllm/action/scene_token.py)
             self.scene_token = SceneToken(a.vision_dim, a.joint_dim, a.chunk_slots, a.chunk_colours,
-                                          self.action_encoder.output_size)
+                                          self.action_encoder.output_size,
+                                          verbs=a.chunk_verbs if a.observed_readout else 0)
 
     def command_state(self, low: Tensor, prompt_mask: Tensor) -> Tensor:
         """(B, hidden): the frozen states at the split of each prompt's last token, or their
@@ -198,12 +199,19 @@ class CMTModel(CrossModel):
                 extra["return_readout"] = True
                 if teacher is not None:  # (slot, verb) targets: train.teacher_readout
                     extra["teacher"] = teacher
+                if self.config.action.observed_readout and memory.moved is not None:
+                    # an observed motion says which cube and which verb; one frame says neither
+                    seen = (action.lengths > 1).to(memory.moved.device, memory.moved.dtype)[:, None]
+                    slots = self.config.action.chunk_slots
+                    verbs = memory.moved[:, slots:] * seen
+                    extra["observed"] = (memory.moved[:, :slots] * seen, verbs if verbs.shape[-1] else None)
             traj = self.action_decoder(pooled, action.first_joints, action.decoder_vision, action.output_steps,
                                        action.out_lengths - 1, **extra)
             if "return_readout" in extra:
                 traj, readout = traj
             if memory.moved is not None:
-                readout = dataclasses.replace(readout or ChunkReadout(None, None, None), moved=memory.moved)
+                readout = dataclasses.replace(readout or ChunkReadout(None, None, None),
+                                              moved=memory.moved[:, :self.config.action.chunk_slots])
         out_logits = None
         if logits and self.is_encoder_decoder and text.labels is not None:
             # the decoder inputs HF would derive from the labels, without the loss HF would
