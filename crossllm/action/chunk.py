@@ -12,6 +12,11 @@ position is nearly linear in the visual features, so "the named colour is at pos
 bilinear in command and scene); an MLP over ``[c, e]`` alone found it in none of the probe's
 runs. The output is a chunk of ``horizon - 1`` joint vectors, as ACT's and Diffusion
 Policy's action chunks, added to the first joints before the tanh (joints stay in [-1, 1]).
+
+With ``colours`` and ``verbs`` (the shipped configs) the conjunction is built, not learned: a
+pointer matches the command to the colour a linear reader sees at each slot, and the chunk
+reads only which slot and which verb (plus the arm's start), so that a (colour, position) pair
+training never asked for composes (issue 41; docs/recipe.md, "Reading the scene").
 """
 from __future__ import annotations
 
