@@ -81,6 +81,23 @@ with open(os.path.join(logs, f"grad-norms-rank{rank}.json"), "w") as f:
 '''
 
 
+SCENE_WORKER = r'''
+import json, os, sys
+import crossllm.training.train as T
+from crossllm.configuration.config import load_config
+from crossllm.data import make_synthetic
+model_dir, out = sys.argv[1:3]
+cfg = load_config(None, [f"model.llm={model_dir}", f"out={out}", "train.device=cpu", "train.max_steps=6",
+    "train.batch_size=4", "model.action.decoder=chunk", "model.action.chunk_slots=3",
+    "model.action.chunk_colours=6", "model.action.chunk_verbs=4", "model.action.scene_token=true",
+    "model.action.observed_readout=true", "train.teacher_readout=true", "task.describe_action=trajectory",
+    "task.signals={translate: 0.3, execute: 0.4, describe: 0.3}"])
+result = T.Trainer(cfg, dataset=make_synthetic(n_arrangements=4), progress=False).fit()
+with open(os.path.join(out + "-logs", f"signals-rank{os.environ.get('RANK', '0')}.json"), "w") as f:
+    json.dump([h["signal"] for h in result.history], f)
+'''
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -249,3 +266,16 @@ def test_frozen_llm_in_half_precision_trains_and_reloads(family, dtype, tiny_dir
     assert next(m.llm.parameters()).dtype == getattr(torch, dtype)
     for k, v in t.model.trainable_state_dict().items():
         assert torch.equal(m.trainable_state_dict()[k], v), k
+
+
+@pytest.mark.slow
+def test_ddp_trains_the_scene_reading_parts(tiny_dir, tmp_path):
+    """The scene reader, the verb head and the scene token learn from their own losses, which a
+    translate step does not have: DDP must still finish every step's gradient reduction."""
+    worker = tmp_path / "scene_worker.py"
+    worker.write_text(SCENE_WORKER)
+    (tmp_path / "run-logs").mkdir()
+    _run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
+          "--master_port", str(_free_port()), str(worker), str(tiny_dir("llama")), str(tmp_path / "run")], tmp_path)
+    signals = [json.loads((tmp_path / "run-logs" / f"signals-rank{r}.json").read_text()) for r in (0, 1)]
+    assert len(signals[0]) == 6 and signals[0] == signals[1] and "translate" in signals[0]

@@ -142,9 +142,15 @@ class Task(ABC):
         l_act = masked_mse(out.joints, batch.action_target.to(out.joints.device), batch.action_mask.to(out.joints.device))
         total = tc.alpha * l_lang + tc.beta * l_act
         logs = {"language": float(l_lang.detach()), "action": float(l_act.detach())}
+        supervised = set()
         for name, l_part in readout_losses(out.readout, batch):
             total = total + getattr(tc, f"{'pointer' if name == 'moved' else name}_weight") * l_part
             logs[name] = float(l_part.detach())
+            supervised.add(name)
+        for name in set(_READOUT) - supervised:  # DDP waits for a gradient of every output it can
+            part = getattr(out.readout, name, None)  # reach; a step that supervises no part sends zeros
+            if part is not None and part.requires_grad:
+                total = total + 0.0 * part.float().sum()
         return total, {"loss": float(total.detach()), **logs}
 
     def _hidden_text_mse(self, hidden: Tensor, mask: Tensor, texts: list[str], lower_fn) -> Tensor:

@@ -140,6 +140,10 @@ class Trainer:
         self.out = Path(cfg.out).expanduser().resolve()  # reported in TrainResult.out and by the CLI
         # the model is built after the accelerator (which sets the device): ask its class
         unused = METHODS.get(cfg.model.method).model_cls.ddp_find_unused_parameters
+        # the chunk decoder's scene reader and the scene token's motion head learn from their own
+        # losses only, which a translate or an execute step does not have: no gradient there
+        action = cfg.model.action
+        unused = unused or bool(action.chunk_colours or action.chunk_verbs or action.scene_token)
         ddp = DistributedDataParallelKwargs(find_unused_parameters=unused)
         # TensorBoard scalars go through accelerate's tracker, into <out>/tensorboard (_Logger).
         # tensorboard is optional: asked for without it, accelerate would warn on every run
