@@ -1,6 +1,6 @@
 """Mean and spread over seeds of the figures issue #10 targets, from ``crossllm eval`` outputs.
 
-    python benchmarks/seed_table.py runs/s0/eval-final/metrics.json runs/s1/... runs/s2/...
+    python benchmarks/seed_table.py runs/s0/eval/metrics.json runs/s1/... runs/s2/... [--labels "seed 0,seed 1,seed 2"]
     python benchmarks/seed_table.py runs/s0/eval/metrics.json,runs/s0/eval-translate/metrics.json ...
 
 One argument per seed; comma-joined files of one seed (separate ``crossllm eval`` runs, e.g.
@@ -9,8 +9,8 @@ Prints a Markdown table: one row per figure, the per-seed values, mean and (max 
 """
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 
 import numpy as np
 
@@ -64,9 +64,17 @@ def _merged(files: list[str]) -> dict:
     return out
 
 
-def main(paths: list[str]) -> None:
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description="mean and spread over seeds of crossllm eval's figures")
+    parser.add_argument("paths", nargs="+", help="one metrics.json per seed (comma-join several of one seed)")
+    parser.add_argument("--labels", help="column names, comma-separated (default: seed 0, seed 1, ...)")
+    args = parser.parse_args(argv)
+    paths = args.paths
+    labels = args.labels.split(",") if args.labels else [f"seed {i}" for i in range(len(paths))]
+    if len(labels) != len(paths):
+        parser.error(f"--labels names {len(labels)} columns for {len(paths)} seeds")
     metrics = [_merged(p.split(",")) for p in paths]
-    print("| figure | " + " | ".join(f"seed {i}" for i in range(len(paths))) + " | mean | spread |")
+    print("| figure | " + " | ".join(labels) + " | mean | spread |")
     print("|---|" + "---:|" * (len(paths) + 2))
     for name, fn in ROWS:
         vals = []
@@ -84,4 +92,4 @@ def main(paths: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    main()
