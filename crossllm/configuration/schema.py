@@ -27,6 +27,7 @@ def check(ok: bool, message: str) -> None:
 
 
 ACTION_DECODERS = ("lstm", "chunk")
+COMMAND_POOLS = ("last", "mean", "attention")  # crossllm/action/command_pool.py
 
 
 @dataclass
@@ -55,8 +56,9 @@ class ActionConfig:
     # prompt of a signal shares (docs/recipe.md)
     chunk_context: str = "output"
     # which frozen states of the command the chunk decoder reads: the prompt's "last" token's,
-    # or the "mean" over its tokens (a rephrased command ends in other words: "push the red
-    # cube" ends in "cube", whose state need not say red; docs/recipe.md)
+    # the "mean" over its tokens (a rephrased command ends in other words: "push the red
+    # cube" ends in "cube", whose state need not say red), or a learned "attention" over them
+    # (crossllm/action/command_pool.py; docs/recipe.md)
     command_pool: str = "last"
     # how many things of the scene a command can name (CLANT: 3 cube positions); > 0: the chunk
     # decoder points at one of them, supervised by the position the demonstration manipulated
@@ -104,8 +106,8 @@ class ActionConfig:
               "(the token reads the chunk decoder's scene reader)")
         check(not self.observed_readout or self.scene_token,
               "action.observed_readout needs action.scene_token: true (its head reads the observed motion)")
-        check(self.command_pool in ("last", "mean"),
-              f"action.command_pool must be last or mean, got {self.command_pool!r}")
+        check(self.command_pool in COMMAND_POOLS,
+              f"action.command_pool must be one of {', '.join(COMMAND_POOLS)}, got {self.command_pool!r}")
         check(self.chunk_context in ("output", "change"),
               f"action.chunk_context must be output or change, got {self.chunk_context!r}")
 

@@ -14,6 +14,7 @@ from torch import Tensor
 
 from ...action.lstm import ActionBatch, ActionEncoder, build_action_decoder
 from ...action.chunk import ChunkReadout
+from ...action.command_pool import AttentionPool, pool_command
 from ...model.cmt import ActionMemory, CrossmodalTransformer
 from ...model.modeling import CrossModel, CrossOutput, generate_in_chunks
 from ...action.scene_token import SceneToken
@@ -91,32 +92,38 @@ class CMTModel(CrossModel):
         # through the CMT alone the command barely moves its pooled output (docs/recipe.md)
         self.action_decoder = build_action_decoder(self.cmt.width, a,
                                                    self.adapter.hidden_size if a.decoder == "chunk" else 0)
+        if a.decoder == "chunk" and a.command_pool == "attention":  # which command tokens it reads
+            self.command_pool = AttentionPool(self.adapter.hidden_size)
         if a.scene_token:  # the colour of the moved cube as one more memory token (crossllm/action/scene_token.py)
             self.scene_token = SceneToken(a.vision_dim, a.joint_dim, a.chunk_slots, a.chunk_colours,
                                           self.action_encoder.output_size,
                                           verbs=a.chunk_verbs if a.observed_readout else 0)
 
     def command_state(self, low: Tensor, prompt_mask: Tensor) -> Tensor:
-        """(B, hidden): the frozen states at the split of each prompt's last token, or their
-        mean over the prompt (``model.action.command_pool``), through the CMT's query norm:
-        what the chunk decoder reads of the command. Decoder-only: the last token has read the
-        whole prompt; encoder-decoder: the encoder's state of the prompt's end."""
-        if self.config.action.command_pool == "mean":
-            w = prompt_mask.unsqueeze(-1).to(low.dtype)
-            state = (low * w).sum(1) / w.sum(1).clamp(min=1.0)
-        else:
-            steps = torch.arange(prompt_mask.shape[1], device=prompt_mask.device)
-            last = (prompt_mask.long() * (steps + 1)).argmax(1)  # left or right padding
-            state = low[torch.arange(low.shape[0], device=low.device), last]
+        """(B, hidden): what the chunk decoder reads of the command, from the frozen states at
+        the split through the CMT's query norm, pooled over the prompt by
+        ``model.action.command_pool`` (crossllm/action/command_pool.py). Decoder-only: the
+        last token has read the whole prompt; encoder-decoder: the encoder's state of the end."""
+        how = self.config.action.command_pool
+        if how == "attention":  # per token, then pooled: the pool's score reads normalised states
+            states = low if self.cmt.query_norm is None else self.cmt.query_norm(low)
+            return pool_command(states, prompt_mask, how, self.command_pool).float()
+        state = pool_command(low, prompt_mask, how)
         return (state if self.cmt.query_norm is None else self.cmt.query_norm(state)).float()
 
     @torch.no_grad()
     def fit_command_statistics(self, prompts: Sequence[str]) -> None:
-        """Standardise the chunk decoder's command input on these (training) prompts."""
+        """Standardise the chunk decoder's command input on these (training) prompts. With the
+        attention pool the tokens are standardised before pooling, and the decoder reads the
+        pooled vector as it is (statistics of the pool at its start would go stale)."""
         if not hasattr(self.action_decoder, "fit_command_statistics") or not prompts:
             return
         text = self.tokenize(list(prompts))
         low = self.lower(text.input_ids, text.attention_mask)
+        if hasattr(self, "command_pool"):
+            states = low if self.cmt.query_norm is None else self.cmt.query_norm(low)
+            self.command_pool.fit(states, text.prompt_mask)
+            return
         self.action_decoder.fit_command_statistics(self.command_state(low, text.prompt_mask))
 
     def summary(self) -> str:
