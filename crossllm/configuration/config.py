@@ -102,6 +102,12 @@ class TaskConfig:
     # holds none of the evaluation's patterns): the command is then not always its last words
     phrasing_share: float = 0.0
     phrasings: Optional[str] = None
+    # share of execute's training commands whose verb is replaced by a paraphrase of it from
+    # ``paraphrases`` (YAML, data set verb -> phrases; None: crossllm/tasks/paraphrases.yaml,
+    # which shares no word with the evaluation's unseen words or alternative verbs): the verb
+    # head then reads what a verb means, not which of CLANT's two spellings it is
+    paraphrase_share: float = 0.0
+    paraphrases: Optional[str] = None
 
     def probabilities(self) -> dict[str, float]:
         probs = dict(self.signals) if self.signals is not None else dict(SIGNAL_PRESETS[self.preset])
@@ -111,6 +117,10 @@ class TaskConfig:
         _check(0.0 <= self.phrasing_share <= 1.0, f"task.phrasing_share must be in [0, 1], got {self.phrasing_share}")
         _check(self.phrasings is None or Path(self.phrasings).is_file(),
                f"task.phrasings: no pattern file {self.phrasings!r} (null: the built-in training phrasings)")
+        _check(0.0 <= self.paraphrase_share <= 1.0,
+               f"task.paraphrase_share must be in [0, 1], got {self.paraphrase_share}")
+        _check(self.paraphrases is None or Path(self.paraphrases).is_file(),
+               f"task.paraphrases: no YAML file {self.paraphrases!r} (null: the built-in verb paraphrases)")
         _check(0.0 <= self.execute_text_share <= 1.0,
                f"task.execute_text_share must be in [0, 1], got {self.execute_text_share}")
         _check(self.protocol in PROTOCOLS,

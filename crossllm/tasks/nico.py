@@ -17,7 +17,7 @@ from __future__ import annotations
 import torch
 
 from .base import SignalBatch, Task, register_task
-from .phrasing import read_phrasings, rephrase
+from .phrasing import read_paraphrases, read_phrasings, rephrase
 from .signals import SIGNAL_PROMPTS, signal_action, translate_prompt
 
 
@@ -80,6 +80,18 @@ class NicoTask(Task):
             self._phrasings = read_phrasings(self.cfg.task.phrasings)
         return rephrase(self._phrasings[int(torch.randint(len(self._phrasings), (1,), generator=rng))], description)
 
+    def _paraphrased(self, sample, description: str, rng: torch.Generator) -> str:
+        """``description`` with its verb replaced by a paraphrase of the sample's verb, for
+        ``task.paraphrase_share`` of execute's training commands (none for an unknown verb)."""
+        if float(torch.rand((), generator=rng)) >= self.cfg.task.paraphrase_share:
+            return description
+        if not hasattr(self, "_paraphrases"):
+            self._paraphrases = read_paraphrases(self.cfg.task.paraphrases)
+        options = self._paraphrases.get(sample.verb)
+        if not options:
+            return description
+        return f"{options[int(torch.randint(len(options), (1,), generator=rng))]} {description.rpartition(' ')[2]}"
+
     def _batch(self, signal: str, split: str, indices: list[int], rng: torch.Generator | None,
                variant: int | None = None) -> SignalBatch:
         if signal not in self.signals:
@@ -97,8 +109,10 @@ class NicoTask(Task):
         descriptions = [self.description(s, rng, variant) for s in samples]
         template = SIGNAL_PROMPTS[signal]
         commands = descriptions
+        if signal == "execute" and rng is not None and self.cfg.task.paraphrase_share > 0:
+            commands = [self._paraphrased(s, d, rng) for s, d in zip(samples, commands)]
         if signal == "execute" and rng is not None and self.cfg.task.phrasing_share > 0:
-            commands = [self._rephrased(d, rng) for d in descriptions]
+            commands = [self._rephrased(d, rng) for d in commands]
         prompts = [template.format(description=d) for d in commands]
         targets = descriptions if signal in ("describe", "repeat_language") else ["" for _ in samples]
         if self.cfg.train.loss == "h_vector":

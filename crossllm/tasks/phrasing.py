@@ -8,6 +8,7 @@ import string
 from pathlib import Path
 
 BUILTIN = Path(__file__).with_name("phrasings.txt")
+BUILTIN_PARAPHRASES = Path(__file__).with_name("paraphrases.yaml")
 FIELDS = ("verb", "Verb", "colour", "Colour")
 
 
@@ -43,3 +44,18 @@ def rephrase(pattern: str, description: str) -> str:
     """A "<verb> <colour>" description in ``pattern`` (the verb may be several words)."""
     verb, _, colour = description.rpartition(" ")
     return fill(pattern, verb or colour, colour if verb else "")
+
+
+def read_paraphrases(path: str | Path | None = None) -> dict[str, list[str]]:
+    """``{verb: [phrase, ...]}`` of a paraphrase file (YAML, a ``verbs:`` mapping from the data
+    set's canonical verbs to phrases); None: the built-in CLANT paraphrases."""
+    import yaml
+
+    p = Path(path) if path is not None else BUILTIN_PARAPHRASES
+    data = yaml.safe_load(p.read_text())
+    verbs = data.get("verbs") if isinstance(data, dict) else None
+    if not isinstance(verbs, dict) or not verbs or not all(
+            isinstance(v, list) and v and all(isinstance(x, str) and x.strip() for x in v) for v in verbs.values()):
+        raise ValueError(f"{p} must hold 'verbs:', a mapping from each verb to a list of phrases "
+                         f"(e.g. 'verbs: {{push: [thrust, propel]}}')")
+    return {str(k): [x.strip() for x in v] for k, v in verbs.items()}
