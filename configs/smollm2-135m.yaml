@@ -54,6 +54,11 @@ task:
   # describe steps also train the action decoder on the whole trajectory (repeat action's
   # target): 90 % of steps instead of 30 % teach it a trajectory (execute perfect 30.6 -> 55.3 %, seed 0)
   describe_action: trajectory
+  # 30 % of execute's training commands in another phrasing (crossllm/tasks/phrasings.txt, none
+  # an evaluation pattern): the 9 phrasings' mean success 76.9 -> 91.3 %, nothing else lost
+  # (seed 0; the verb paraphrases, task.paraphrase_share, and an attention pool measured worse:
+  # docs/recipe.md, "Rephrased commands")
+  phrasing_share: 0.3
 train:
   max_steps: 2500
   batch_size: 16
