@@ -8,6 +8,8 @@
 # 0.93) and only 12.5 % of the probe's describe outputs changed with the action (SmolLM2: 75 %).
 # Adam moves W by ~lr per step whatever the gradient's scale, so 75x gives W the SmolLM2
 # recipe's speed relative to |h|. Measured: docs/results.md. The comments below are SmolLM2's.
+# Not yet carried over: SmolLM2's task.phrasing_share (rephrased execute commands in training),
+# shipped after this config was measured; add --set task.phrasing_share=0.3 to try it.
 model:
   llm: gemma3-270m
   split: 9
