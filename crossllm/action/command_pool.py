@@ -34,15 +34,17 @@ class AttentionPool(nn.Module):
         std = tokens.std(0)
         self.token_std.copy_(std.clamp(min=1e-3 * float(std.max()) + 1e-8))
 
-    def weights(self, states: Tensor, mask: Tensor) -> Tensor:
-        """(B, T) how much of each prompt token the pool reads."""
-        z = (states.float() - self.token_mean) / self.token_std
+    def _weights(self, z: Tensor, mask: Tensor) -> Tensor:
         score = self.score(z).squeeze(-1).masked_fill(~mask.bool(), float("-inf"))
         return torch.softmax(score, -1)
 
+    def weights(self, states: Tensor, mask: Tensor) -> Tensor:
+        """(B, T) how much of each prompt token the pool reads."""
+        return self._weights((states.float() - self.token_mean) / self.token_std, mask)
+
     def forward(self, states: Tensor, mask: Tensor) -> Tensor:
-        z = (states.float() - self.token_mean) / self.token_std
-        return torch.einsum("bt,bth->bh", self.weights(states, mask), z)
+        z = (states.float() - self.token_mean) / self.token_std  # standardised once, for score and sum
+        return torch.einsum("bt,bth->bh", self._weights(z, mask), z)
 
 
 def pool_command(states: Tensor, mask: Tensor, how: str, attention: AttentionPool | None = None) -> Tensor:

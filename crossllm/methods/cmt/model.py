@@ -99,6 +99,9 @@ class CMTModel(CrossModel):
                                           self.action_encoder.output_size,
                                           verbs=a.chunk_verbs if a.observed_readout else 0)
 
+    def _query_normed(self, states: Tensor) -> Tensor:
+        return states if self.cmt.query_norm is None else self.cmt.query_norm(states)
+
     def command_state(self, low: Tensor, prompt_mask: Tensor) -> Tensor:
         """(B, hidden): what the chunk decoder reads of the command, from the frozen states at
         the split through the CMT's query norm, pooled over the prompt by
@@ -106,10 +109,8 @@ class CMTModel(CrossModel):
         last token has read the whole prompt; encoder-decoder: the encoder's state of the end."""
         how = self.config.action.command_pool
         if how == "attention":  # per token, then pooled: the pool's score reads normalised states
-            states = low if self.cmt.query_norm is None else self.cmt.query_norm(low)
-            return pool_command(states, prompt_mask, how, self.command_pool).float()
-        state = pool_command(low, prompt_mask, how)
-        return (state if self.cmt.query_norm is None else self.cmt.query_norm(state)).float()
+            return pool_command(self._query_normed(low), prompt_mask, how, self.command_pool).float()
+        return self._query_normed(pool_command(low, prompt_mask, how)).float()
 
     @torch.no_grad()
     def fit_command_statistics(self, prompts: Sequence[str]) -> None:
@@ -121,8 +122,7 @@ class CMTModel(CrossModel):
         text = self.tokenize(list(prompts))
         low = self.lower(text.input_ids, text.attention_mask)
         if hasattr(self, "command_pool"):
-            states = low if self.cmt.query_norm is None else self.cmt.query_norm(low)
-            self.command_pool.fit(states, text.prompt_mask)
+            self.command_pool.fit(self._query_normed(low), text.prompt_mask)
             return
         self.action_decoder.fit_command_statistics(self.command_state(low, text.prompt_mask))
 
