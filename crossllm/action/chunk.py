@@ -42,9 +42,10 @@ class ChunkDecoder(nn.Module):
     interface of :class:`crossllm.action.lstm.ActionDecoder`; reads ``vision[:, 0]`` only."""
 
     def __init__(self, context_size: int, vision_dim: int, joint_dim: int, horizon: int, hidden: int = 512,
-                 film: int = 256, command_size: int = 0, slots: int = 0, colours: int = 0, verbs: int = 0):
+                 film: int = 256, command_size: int = 0, slots: int = 0, colours: int = 0, verbs: int = 0,
+                 choice: str = "soft"):
         super().__init__()
-        self.horizon, self.joint_dim = horizon, joint_dim
+        self.horizon, self.joint_dim, self.choice = horizon, joint_dim, choice
         self.command = nn.Linear(context_size, film)
         if command_size:  # the frozen LLM's state of the command, standardised (fit_command_statistics)
             self.words = nn.Linear(command_size, film)
@@ -103,9 +104,16 @@ class ChunkDecoder(nn.Module):
         score = torch.einsum("bf,bsf->bs", self.slot_query(c), keys) / keys.shape[-1] ** 0.5
         if bias is not None:
             score = score + bias.to(score.dtype)
-        weights = torch.softmax(score, -1) if chosen is None else \
-            F.one_hot(chosen.to(score.device), score.shape[-1]).to(score.dtype)  # the teacher's slot
-        return weights @ self.slot_values.to(c.dtype), score
+        return self._choose(score, chosen) @ self.slot_values.to(c.dtype), score
+
+    def _choose(self, logits: Tensor, chosen: Tensor | None) -> Tensor:
+        """(B, K) weights of the K values the chunk reads: the teacher's one (``chosen``), the
+        argmax at inference where ``choice`` says so, else the softmax."""
+        if chosen is None and self.choice == "argmax" and not self.training:
+            chosen = logits.argmax(-1)
+        if chosen is None:
+            return torch.softmax(logits, -1)
+        return F.one_hot(chosen.to(logits.device), logits.shape[-1]).to(logits.dtype)
 
     def forward(self, context: Tensor, first_joints: Tensor, vision: Tensor, steps: int,
                 lengths: Tensor | None = None, command: Tensor | None = None,
@@ -145,9 +153,7 @@ class ChunkDecoder(nn.Module):
             verb = self.verb_head(c)
             if observed is not None and observed[1] is not None:
                 verb = verb + observed[1].to(verb.dtype)
-            weights = torch.softmax(verb.detach(), -1) if teacher is None or teacher[1] is None \
-                else F.one_hot(teacher[1].to(verb.device), verb.shape[-1]).to(verb.dtype)
-            c = weights @ self.verb_values.to(c.dtype)
+            c = self._choose(verb.detach(), None if teacher is None else teacher[1]) @ self.verb_values.to(c.dtype)
         h = F.gelu(self.hidden(torch.cat([c, e, c * e], -1)))
         delta = self.out(h).view(-1, self.horizon - 1, self.joint_dim)[:, :steps]
         start = torch.atanh(first_joints.clamp(-0.999, 0.999)).to(delta.dtype)

@@ -28,6 +28,7 @@ def check(ok: bool, message: str) -> None:
 
 ACTION_DECODERS = ("lstm", "chunk")
 COMMAND_POOLS = ("last", "mean", "attention")  # crossllm/action/command_pool.py
+CHUNK_CHOICES = ("soft", "argmax")  # crossllm/action/chunk.py
 
 
 @dataclass
@@ -79,6 +80,10 @@ class ActionConfig:
     # action), its pointer and verb also read where the joints went and what they did (the scene
     # token's head), not the CMT's pooled output alone, which learns that slowly (docs/recipe.md)
     observed_readout: bool = False
+    # what the chunk reads of its pointer and verb head at inference: their "soft"max weights, or
+    # one "argmax" choice each. A less sure head (a rephrased command) then draws the motion it
+    # chose, not a blend of two motions, which misses the cube (docs/recipe.md)
+    chunk_choice: str = "soft"
 
     def output_horizon(self) -> int:
         return self.max_steps if self.horizon is None else self.horizon
@@ -108,6 +113,8 @@ class ActionConfig:
               "action.observed_readout needs action.scene_token: true (its head reads the observed motion)")
         check(self.command_pool in COMMAND_POOLS,
               f"action.command_pool must be one of {', '.join(COMMAND_POOLS)}, got {self.command_pool!r}")
+        check(self.chunk_choice in CHUNK_CHOICES,
+              f"action.chunk_choice must be one of {', '.join(CHUNK_CHOICES)}, got {self.chunk_choice!r}")
         check(self.chunk_context in ("output", "change"),
               f"action.chunk_context must be output or change, got {self.chunk_context!r}")
 
