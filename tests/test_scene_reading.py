@@ -112,6 +112,31 @@ def test_the_chunk_reads_the_command_only_as_its_verb():
     torch.testing.assert_close(dec(ctx, j0, v, 11), dec(ctx2, j0, v, 11))
 
 
+def test_an_argmax_choice_draws_the_chosen_motion_however_sure_the_heads_are():
+    torch.manual_seed(0)
+    j0, v = torch.rand(3, 10) * 2 - 1, torch.randn(3, 12, 30)
+    ctx = torch.randn(3, 8)
+    soft = ChunkDecoder(8, 30, 10, horizon=12, slots=3, colours=6, verbs=4)
+    hard = ChunkDecoder(8, 30, 10, horizon=12, slots=3, colours=6, verbs=4, choice="argmax")
+    hard.load_state_dict(soft.state_dict())
+    soft.eval(), hard.eval()
+    _, readout = hard(ctx, j0, v, 11, return_readout=True)
+    chosen = (readout.pointer.argmax(-1), readout.verb.argmax(-1))
+    # a command the heads are less sure of, with the same choices: the same trajectory
+    with torch.no_grad():
+        for head in (hard.verb_head, hard.slot_query, soft.verb_head, soft.slot_query):
+            head.weight.mul_(0.3), head.bias.mul_(0.3)
+    _, unsure = hard(ctx, j0, v, 11, return_readout=True)
+    assert torch.equal(unsure.pointer.argmax(-1), chosen[0]) and torch.equal(unsure.verb.argmax(-1), chosen[1])
+    taught = hard(ctx, j0, v, 11, teacher=chosen)
+    torch.testing.assert_close(hard(ctx, j0, v, 11), taught)
+    # the softmax blends the motions of the slots and verbs it is unsure of
+    assert (soft(ctx, j0, v, 11) - taught).abs().max() > 1e-3
+    # in training both read the softmax (the choice is an inference rule)
+    hard.train(), soft.train()
+    torch.testing.assert_close(hard(ctx, j0, v, 11), soft(ctx, j0, v, 11))
+
+
 def test_the_scene_token_is_the_colour_read_where_the_joints_went():
     torch.manual_seed(0)
     token = SceneToken(vision_dim=3, joint_dim=2, slots=3, colours=4, width=5)
@@ -179,5 +204,7 @@ def test_scene_reading_config_is_checked(tiny_dir):
         load_config(None, [f"model.llm={tiny_dir('llama')}", "model.action.chunk_colours=6"])
     with pytest.raises(ConfigError, match="action.scene_token needs action.decoder: chunk"):
         load_config(None, [f"model.llm={tiny_dir('llama')}", "model.action.scene_token=true"])
+    with pytest.raises(ConfigError, match="action.chunk_choice must be one of soft, argmax, got 'max'"):
+        load_config(None, [f"model.llm={tiny_dir('llama')}", "model.action.chunk_choice=max"])
     with pytest.raises(ConfigError, match="action.chunk_verbs must be an integer >= 0"):
         load_config(None, [f"model.llm={tiny_dir('llama')}", "model.action.chunk_verbs=-2"])

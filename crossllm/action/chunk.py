@@ -11,7 +11,9 @@ where that colour is. ``c ⊙ e`` makes that a product of first order (the colou
 position is nearly linear in the visual features, so "the named colour is at position p" is
 bilinear in command and scene); an MLP over ``[c, e]`` alone found it in none of the probe's
 runs. The output is a chunk of ``horizon - 1`` joint vectors, as ACT's and Diffusion
-Policy's action chunks, added to the first joints before the tanh (joints stay in [-1, 1]).
+Policy's action chunks, added to the first joints: before a tanh (PTAE's bound), or as they are
+and clipped to the data's range [-1, 1] at inference (``output="linear"``, the shipped configs:
+a saturated tanh traps a joint at its bound, docs/recipe.md).
 
 With ``colours`` and ``verbs`` (the shipped configs) the conjunction is built, not learned: a
 pointer matches the command to the colour a linear reader sees at each slot, and the chunk
@@ -43,9 +45,9 @@ class ChunkDecoder(nn.Module):
 
     def __init__(self, context_size: int, vision_dim: int, joint_dim: int, horizon: int, hidden: int = 512,
                  film: int = 256, command_size: int = 0, slots: int = 0, colours: int = 0, verbs: int = 0,
-                 choice: str = "soft"):
+                 choice: str = "soft", output: str = "tanh"):
         super().__init__()
-        self.horizon, self.joint_dim, self.choice = horizon, joint_dim, choice
+        self.horizon, self.joint_dim, self.choice, self.output = horizon, joint_dim, choice, output
         self.command = nn.Linear(context_size, film)
         if command_size:  # the frozen LLM's state of the command, standardised (fit_command_statistics)
             self.words = nn.Linear(command_size, film)
@@ -156,6 +158,11 @@ class ChunkDecoder(nn.Module):
             c = self._choose(verb.detach(), None if teacher is None else teacher[1]) @ self.verb_values.to(c.dtype)
         h = F.gelu(self.hidden(torch.cat([c, e, c * e], -1)))
         delta = self.out(h).view(-1, self.horizon - 1, self.joint_dim)[:, :steps]
-        start = torch.atanh(first_joints.clamp(-0.999, 0.999)).to(delta.dtype)
-        joints = torch.tanh(start[:, None] + delta)
+        if self.output == "linear":  # no bound to saturate in training; the data's range at inference
+            joints = first_joints[:, None].to(delta.dtype) + delta
+            if not self.training:
+                joints = joints.clamp(-1.0, 1.0)
+        else:
+            start = torch.atanh(first_joints.clamp(-0.999, 0.999)).to(delta.dtype)
+            joints = torch.tanh(start[:, None] + delta)
         return (joints, ChunkReadout(pointer, scene, verb)) if return_readout else joints

@@ -236,5 +236,5 @@ def build_action_decoder(context_size: int, cfg, command_size: int = 0) -> nn.Mo
         return ChunkDecoder(context_size, cfg.vision_dim, cfg.joint_dim, cfg.output_horizon(), cfg.chunk_hidden,
                             command_size=command_size, slots=cfg.chunk_slots,
                             colours=cfg.chunk_colours, verbs=cfg.chunk_verbs,
-                            choice=cfg.chunk_choice)
+                            choice=cfg.chunk_choice, output=cfg.chunk_output)
     return ActionDecoder(context_size, cfg.vision_dim, cfg.joint_dim, cfg.hidden, cfg.decoder_layers)

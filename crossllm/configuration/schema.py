@@ -29,6 +29,7 @@ def check(ok: bool, message: str) -> None:
 ACTION_DECODERS = ("lstm", "chunk")
 COMMAND_POOLS = ("last", "mean", "attention")  # crossllm/action/command_pool.py
 CHUNK_CHOICES = ("soft", "argmax")  # crossllm/action/chunk.py
+CHUNK_OUTPUTS = ("tanh", "linear")  # crossllm/action/chunk.py
 
 
 @dataclass
@@ -84,6 +85,11 @@ class ActionConfig:
     # one "argmax" choice each. A less sure head (a rephrased command) then draws the motion it
     # chose, not a blend of two motions, which misses the cube (docs/recipe.md)
     chunk_choice: str = "soft"
+    # how the chunk's joints are formed from the first joints and its output: "tanh" of their
+    # sum (PTAE's bound), or "linear", their sum, clipped to the data's range at inference only.
+    # A tanh whose sum grew large early in training saturates, its gradient vanishes, and that
+    # joint of that motion stays at the bound: one of the 12 CLANT motions off the path (docs/recipe.md)
+    chunk_output: str = "tanh"
 
     def output_horizon(self) -> int:
         return self.max_steps if self.horizon is None else self.horizon
@@ -115,6 +121,8 @@ class ActionConfig:
               f"action.command_pool must be one of {', '.join(COMMAND_POOLS)}, got {self.command_pool!r}")
         check(self.chunk_choice in CHUNK_CHOICES,
               f"action.chunk_choice must be one of {', '.join(CHUNK_CHOICES)}, got {self.chunk_choice!r}")
+        check(self.chunk_output in CHUNK_OUTPUTS,
+              f"action.chunk_output must be one of {', '.join(CHUNK_OUTPUTS)}, got {self.chunk_output!r}")
         check(self.chunk_context in ("output", "change"),
               f"action.chunk_context must be output or change, got {self.chunk_context!r}")
 
