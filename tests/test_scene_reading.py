@@ -137,6 +137,26 @@ def test_an_argmax_choice_draws_the_chosen_motion_however_sure_the_heads_are():
     torch.testing.assert_close(hard(ctx, j0, v, 11), soft(ctx, j0, v, 11))
 
 
+def test_a_linear_chunk_output_cannot_saturate_and_stays_in_range_at_inference():
+    torch.manual_seed(0)
+    j0, v, ctx = torch.rand(2, 10) * 2 - 1, torch.randn(2, 12, 30), torch.randn(2, 8)
+    grads = {}
+    for output in ("tanh", "linear"):
+        dec = ChunkDecoder(8, 30, 10, horizon=12, output=output)
+        with torch.no_grad():  # a sum grown large early in training: every joint far past its bound
+            dec.out.weight.zero_()
+            dec.out.bias.fill_(8.0)
+        dec(ctx, j0, v, 11).pow(2).mean().backward()  # the target: the middle of the range
+        grads[output] = float(dec.out.bias.grad.abs().max())
+        if output == "linear":
+            with torch.no_grad():
+                torch.testing.assert_close(dec(ctx, j0, v, 11), j0[:, None].expand(2, 11, 10) + 8.0)
+                dec.eval()
+                assert torch.equal(dec(ctx, j0, v, 11), torch.ones(2, 11, 10))  # clipped to the data's range
+    # the tanh's gradient has vanished, so that joint stays at its bound; the linear sum's has not
+    assert grads["tanh"] < 1e-5 and grads["linear"] > 0.1
+
+
 def test_the_scene_token_is_the_colour_read_where_the_joints_went():
     torch.manual_seed(0)
     token = SceneToken(vision_dim=3, joint_dim=2, slots=3, colours=4, width=5)
@@ -206,5 +226,7 @@ def test_scene_reading_config_is_checked(tiny_dir):
         load_config(None, [f"model.llm={tiny_dir('llama')}", "model.action.scene_token=true"])
     with pytest.raises(ConfigError, match="action.chunk_choice must be one of soft, argmax, got 'max'"):
         load_config(None, [f"model.llm={tiny_dir('llama')}", "model.action.chunk_choice=max"])
+    with pytest.raises(ConfigError, match="action.chunk_output must be one of tanh, linear, got 'relu'"):
+        load_config(None, [f"model.llm={tiny_dir('llama')}", "model.action.chunk_output=relu"])
     with pytest.raises(ConfigError, match="action.chunk_verbs must be an integer >= 0"):
         load_config(None, [f"model.llm={tiny_dir('llama')}", "model.action.chunk_verbs=-2"])
