@@ -2,6 +2,7 @@
 pointer picks the commanded cube's position and its verb head the commanded verb.
 
     python benchmarks/readout_by_phrasing.py runs/s0/final --every 3
+    python benchmarks/readout_by_phrasing.py runs/s0/final --patterns PATTERN_FILE --by-verb
 
 A checkpoint of a config with ``model.action.chunk_slots`` and ``chunk_verbs`` (the shipped
 ones); the execute prompts of every ``--every``-th test sample, in the paper's 9 phrasings and
@@ -12,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections import defaultdict
 from pathlib import Path
 
 import torch
@@ -33,6 +35,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("checkpoint")
     parser.add_argument("--every", type=int, default=3, help="every n-th test sample (default 3: 120 of 360)")
     parser.add_argument("--patterns", help="a pattern file (crossllm eval --patterns); default: the paper's 9")
+    parser.add_argument("--by-verb", action="store_true", help="one row per phrasing and commanded verb")
     parser.add_argument("--json")
     args = parser.parse_args(argv)
     cfg = run_config_of(read_meta(args.checkpoint))
@@ -42,8 +45,10 @@ def main(argv: list[str] | None = None) -> dict:
     indices = list(range(0, len(samples), args.every))
     patterns = [BASELINE_PATTERN] + (load_patterns(args.patterns) if args.patterns else list(DEFAULT_PATTERNS))
     rows = []
+    print(f"| phrasing |{' verb |' if args.by_verb else ''} n | pointer right (%) | verb right (%) |\n"
+          f"| --- |{' --- |' if args.by_verb else ''} ---: | ---: | ---: |")
     for pattern in patterns:
-        pointer = verb = 0
+        counts: dict[str, list[int]] = defaultdict(lambda: [0, 0, 0])  # verb -> n, pointer right, verb right
         for start in range(0, len(indices), 40):
             chunk = indices[start:start + 40]
             batch = task.batch("execute", "test", chunk, None)
@@ -53,11 +58,18 @@ def main(argv: list[str] | None = None) -> dict:
                                                                            cfg.data.replace_hyphens)) for i in chunk]
             with torch.no_grad():
                 readout = model(model.tokenize(prompts), batch.action, logits=False).readout
-            pointer += int((readout.pointer.argmax(-1).cpu() == batch.pointer_target).sum())
-            verb += int((readout.verb.argmax(-1).cpu() == batch.verb_target).sum())
-        rows.append({"pattern": pattern, "n": len(indices), "pointer_right": pointer / len(indices),
-                     "verb_right": verb / len(indices)})
-        print(f"| {pattern} | {100 * pointer / len(indices):.1f} | {100 * verb / len(indices):.1f} |", flush=True)
+            pointer_ok = (readout.pointer.argmax(-1).cpu() == batch.pointer_target).tolist()
+            verb_ok = (readout.verb.argmax(-1).cpu() == batch.verb_target).tolist()
+            for i, p_ok, v_ok in zip(chunk, pointer_ok, verb_ok):
+                for key in ((samples[i].verb, "all") if args.by_verb else ("all",)):
+                    counts[key][0] += 1
+                    counts[key][1] += int(p_ok)
+                    counts[key][2] += int(v_ok)
+        for key in sorted(counts, key=lambda k: (k == "all", k)):
+            n, p_right, v_right = counts[key]
+            rows.append({"pattern": pattern, "verb": key, "n": n, "pointer_right": p_right / n, "verb_right": v_right / n})
+            print(f"| {pattern} |{f' {key} |' if args.by_verb else ''} {n} | {100 * p_right / n:.1f} "
+                  f"| {100 * v_right / n:.1f} |", flush=True)
     result = {"checkpoint": args.checkpoint, "machine": machine(), "rows": rows}
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))
@@ -65,5 +77,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    print("| phrasing | pointer right (%) | verb right (%) |\n| --- | ---: | ---: |")
     main()
