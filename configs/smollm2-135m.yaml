@@ -29,16 +29,13 @@ model:
     # the command's frozen states averaged over its tokens, not the last token's ("push the red
     # cube" ends in "cube"; docs/recipe.md)
     command_pool: mean
-    # where a motion is observed (describe, repeat action), the pointer and verb also read the
-    # scene token's head (where the joints went, what they did): with the teacher's readout below
-    # the chunk never trains them through its own loss (repeat action: 77.2 -> 100 % successful)
-    observed_readout: true
     # the chunk draws one choice of its pointer and verb head, not a blend of two motions that
-    # misses the cube where a rephrased command makes them less sure (docs/recipe.md, "Drawing the motion")
+    # misses the cube where a rephrased command makes them less sure: the 9 phrasings' mean
+    # success 91.3/81.0/85.0 -> 94.4/85.2/89.5 % (seeds 0-2, the same weights; docs/recipe.md,
+    # "Drawing the motion"). chunk_output: linear with train.teacher_readout and
+    # model.action.observed_readout drew every motion on the path on 3 seeds, but describe lost
+    # its verbs on seed 2 (23.1 %): measured there, not shipped
     chunk_choice: argmax
-    # joints = first joints + the chunk, no tanh: a tanh that saturated early held one joint of
-    # one of the 12 motions at its bound, 3.7-6.6 cm off the path (docs/recipe.md)
-    chunk_output: linear
   cmt:
     # W·(x(action) − x(no action)): translate's at-rest input leaves the LLM exactly itself
     # (retention by construction), and no action-independent soft prompt can be learned
@@ -71,9 +68,6 @@ task:
   phrasing_share: 0.3
 train:
   max_steps: 2500
-  # in training the chunk draws the demonstration's own cube and verb, not its heads' guesses,
-  # which train by their own losses (execute NRMSE 0.61 -> 0.33 %, seed 1; docs/recipe.md)
-  teacher_readout: true
   batch_size: 16
   lr: 3.0e-4
   # W learns 10x faster (it must reach |W·x| ~ |h| ~ 176 per token); the action decoder 10x
