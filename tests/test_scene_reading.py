@@ -230,3 +230,30 @@ def test_scene_reading_config_is_checked(tiny_dir):
         load_config(None, [f"model.llm={tiny_dir('llama')}", "model.action.chunk_output=relu"])
     with pytest.raises(ConfigError, match="action.chunk_verbs must be an integer >= 0"):
         load_config(None, [f"model.llm={tiny_dir('llama')}", "model.action.chunk_verbs=-2"])
+
+
+def test_with_observed_context_only_one_frame_reaches_the_chunk_without_the_cmt(tiny_dir):
+    cfg = load_config(None, [f"model.llm={tiny_dir('llama')}", "data.source=synthetic", "model.action.decoder=chunk",
+                             "model.action.chunk_slots=3", "model.action.chunk_colours=6", "model.action.chunk_verbs=4",
+                             "model.action.command_pool=mean", "model.action.chunk_context=change",
+                             "model.cmt.null_baseline=true", "model.action.observed_context_only=true",
+                             "model.cmt.residual_init=random"])
+    _, model, task = build(cfg, dataset=make_synthetic(n_arrangements=4))
+    model.eval()
+    batches = {s: task.batch(s, "test", [0, 1], None) for s in ("execute", "repeat_action")}
+
+    def trajectories():
+        with torch.no_grad():
+            return {s: model(model.tokenize(b.prompts), b.action, logits=False).joints for s, b in batches.items()}
+
+    base = trajectories()
+    with torch.no_grad():
+        for p in model.cmt.parameters():
+            p.add_(torch.randn_like(p))
+    other = trajectories()
+    torch.testing.assert_close(other["execute"], base["execute"])  # one frame: the command's state alone
+    assert not torch.allclose(other["repeat_action"], base["repeat_action"])  # an observed motion: the CMT too
+    changed = dataclasses.replace(batches["execute"], prompts=["execute: push the violet cube"] * 2)
+    with torch.no_grad():
+        said = model(model.tokenize(changed.prompts), changed.action, logits=False).joints
+    assert not torch.allclose(said, base["execute"])  # and the command still decides

@@ -90,6 +90,12 @@ class ActionConfig:
     # A tanh whose sum grew large early in training saturates, its gradient vanishes, and that
     # joint of that motion stays at the bound: one of the 12 CLANT motions off the path (docs/recipe.md)
     chunk_output: str = "tanh"
+    # true: the chunk decoder reads the CMT's pooled output only where the action input is an
+    # observed motion (describe, repeat action), not one frame (the scene protocol's execute).
+    # From one frame the CMT's output is mostly the phrasing's imprint: a linear probe reads the
+    # verb from it for ~45 % of test commands and the colour for ~40 %, and added to the command's
+    # frozen state it costs the pointer the colour of "Would you please push red" (docs/recipe.md)
+    observed_context_only: bool = False
 
     def output_horizon(self) -> int:
         return self.max_steps if self.horizon is None else self.horizon

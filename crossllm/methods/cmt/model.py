@@ -212,7 +212,10 @@ class CMTModel(CrossModel):
                     slots = self.config.action.chunk_slots
                     verbs = memory.moved[:, slots:] * seen
                     extra["observed"] = (memory.moved[:, :slots] * seen, verbs if verbs.shape[-1] else None)
-            traj = self.action_decoder(pooled, action.first_joints, action.decoder_vision, action.output_steps,
+            context = pooled
+            if self.config.action.observed_context_only:  # one frame: the command's frozen state only
+                context = pooled * (action.lengths > 1).to(pooled.device, pooled.dtype)[:, None]
+            traj = self.action_decoder(context, action.first_joints, action.decoder_vision, action.output_steps,
                                        action.out_lengths - 1, **extra)
             if "return_readout" in extra:
                 traj, readout = traj
