@@ -80,3 +80,34 @@ def test_the_attention_pool_is_fit_trained_and_saved(attending, tmp_path):
 def test_an_unknown_pool_names_the_valid_ones(tiny_dir):
     with pytest.raises(ConfigError, match="last, mean, attention"):
         load_config(None, [f"model.llm={tiny_dir('llama')}", "model.action.command_pool=max"])
+
+
+@pytest.mark.parametrize("family", ["llama", "t5"])
+def test_a_command_layer_pools_that_blocks_frozen_states_once_per_prompt(tiny_dir, family):
+    cfg = load_config(None, [f"model.llm={tiny_dir(family)}", "data.source=synthetic", "model.action.decoder=chunk",
+                             "model.action.chunk_slots=3", "model.action.chunk_colours=6",
+                             "model.action.chunk_verbs=4", "model.action.command_pool=mean",
+                             "model.action.command_layer=1", "model.cmt.residual_init=random"])
+    _, model, _ = build(cfg, dataset=make_synthetic(n_arrangements=4))
+    model.eval()
+    prompts = ["execute: shove the mauve one", "execute: Would you please pull the blue cube"]  # not training's
+    kept = len(model._command_states._kept)  # the training commands, met when their statistics were fit
+    for left_pad in (False, True):
+        text = model.tokenize(prompts, left_pad=left_pad)
+        got = model.command_state(None, text)
+        hf = model.llm.get_encoder() if model.is_encoder_decoder else model.llm.model
+        with torch.no_grad():
+            states = hf(input_ids=text.input_ids, attention_mask=text.attention_mask, output_hidden_states=True).hidden_states[1]
+        m = text.prompt_mask.unsqueeze(-1).float()
+        torch.testing.assert_close(got, (states * m).sum(1) / m.sum(1), atol=1e-5, rtol=1e-4)  # HF's block 1
+    assert len(model._command_states._kept) == kept + 2  # each prompt ran once, whatever its padding
+    with pytest.raises(ConfigError, match=r"command_layer=9 is out of range .* blocks 1\.\.\d"):
+        build(load_config(None, [f"model.llm={tiny_dir(family)}", "data.source=synthetic",
+                                 "model.action.decoder=chunk", "model.action.command_pool=mean",
+                                 "model.action.command_layer=9"]), dataset=make_synthetic(n_arrangements=4))
+
+
+def test_a_command_layer_needs_a_pool_without_weights(tiny_dir):
+    with pytest.raises(ConfigError, match="action.command_layer needs action.decoder: chunk and action.command_pool"):
+        load_config(None, [f"model.llm={tiny_dir('llama')}", "model.action.decoder=chunk",
+                           "model.action.command_pool=attention", "model.action.command_layer=1"])

@@ -6,8 +6,14 @@ mean of "Would you please push red" is mostly "Would you please" (docs/recipe.md
 the scene", 4). "attention" learns which tokens to read: a score per token, softmaxed over
 the prompt. Trained with rephrased commands (``task.phrasing_share``), it learns to read the
 colour and verb words and to pass over the rest.
+
+``model.action.command_layer`` pools another block's frozen states than the split's
+(:class:`CommandStates`).
 """
 from __future__ import annotations
+
+from collections import OrderedDict
+from typing import Callable
 
 import torch
 from torch import Tensor, nn
@@ -57,3 +63,38 @@ def pool_command(states: Tensor, mask: Tensor, how: str, attention: AttentionPoo
     steps = torch.arange(mask.shape[1], device=mask.device)
     last = (mask.long() * (steps + 1)).argmax(1)  # left or right padding
     return states[torch.arange(states.shape[0], device=states.device), last]
+
+
+class CommandStates:
+    """``states(input_ids, prompt_mask) -> (B, H)``: each row's prompt, pooled by ``pool`` from
+    the frozen states that ``run(ids, mask)`` computes (another block than the split's). The LLM
+    is frozen and a prompt's states depend on its tokens only, so each distinct prompt runs once
+    and is kept: training meets the same few thousand commands for thousands of steps, and
+    repeats then cost nothing. At most ``limit`` prompts are kept, the least recently used go."""
+
+    def __init__(self, run: Callable[[Tensor, Tensor], Tensor], pool: str, limit: int = 1 << 15):
+        self.run, self.pool, self.limit = run, pool, limit
+        self._kept: OrderedDict[bytes, Tensor] = OrderedDict()
+
+    @torch.no_grad()
+    def __call__(self, input_ids: Tensor, prompt_mask: Tensor) -> Tensor:
+        prompts = [ids[m.bool()] for ids, m in zip(input_ids, prompt_mask)]  # left or right padding
+        keys = [p.cpu().numpy().tobytes() for p in prompts]
+        new = list({k: i for i, k in enumerate(keys) if k not in self._kept}.values())
+        if new:
+            rows = [prompts[i] for i in new]
+            n = max(len(r) for r in rows)
+            ids = input_ids.new_zeros(len(rows), n)
+            mask = prompt_mask.new_zeros(len(rows), n)
+            for j, r in enumerate(rows):  # right-padded: positions and causal states as in the batch
+                ids[j, :len(r)] = r
+                mask[j, :len(r)] = 1
+            pooled = pool_command(self.run(ids, mask), mask, self.pool).float()
+            for j, i in enumerate(new):
+                self._kept[keys[i]] = pooled[j]
+        out = torch.stack([self._kept[k] for k in keys])
+        for k in keys:
+            self._kept.move_to_end(k)
+        while len(self._kept) > self.limit:
+            self._kept.popitem(last=False)
+        return out

@@ -99,6 +99,11 @@ class SplitAdapter(ABC):
         """Hidden states at the split, (B, L, H)."""
 
     @abstractmethod
+    def states_at(self, input_ids: Tensor, attention_mask: Tensor, layer: int) -> Tensor:
+        """Hidden states of the frozen model (no CMT) after its block ``layer`` (1-based; the
+        encoder's for an encoder-decoder), (B, L, H). ``lower`` is ``states_at(split)``."""
+
+    @abstractmethod
     def upper_logits(self, hidden: Tensor, attention_mask: Tensor, **kwargs) -> Tensor:
         """Logits of the stack above the split, given the (CMT-modified) hidden states."""
 
@@ -153,8 +158,11 @@ class EncoderDecoderAdapter(SplitAdapter):
         the final encoder norm last when ``finish``)."""
 
     def lower(self, input_ids: Tensor, attention_mask: Tensor) -> Tensor:
-        at_boundary = self.split == self.num_blocks
-        return self.encoder_part(None, input_ids, attention_mask, 0, self.split, finish=at_boundary)
+        return self.states_at(input_ids, attention_mask, self.split)
+
+    def states_at(self, input_ids: Tensor, attention_mask: Tensor, layer: int) -> Tensor:
+        """The frozen encoder's states after block ``layer`` (no CMT), (B, L, H)."""
+        return self.encoder_part(None, input_ids, attention_mask, 0, layer, finish=layer == self.num_blocks)
 
     def encoder_output(self, hidden: Tensor, attention_mask: Tensor) -> Tensor:
         """The rest of the encoder above the split (nothing at the boundary)."""
@@ -229,10 +237,14 @@ class DecoderOnlyAdapter(SplitAdapter):
         return pos.clamp(min=0)
 
     def lower(self, input_ids: Tensor, attention_mask: Tensor) -> Tensor:
+        return self.states_at(input_ids, attention_mask, self.split)
+
+    def states_at(self, input_ids: Tensor, attention_mask: Tensor, layer: int) -> Tensor:
+        """The frozen stack's states after block ``layer`` (no CMT), (B, L, H)."""
         pos = self.positions(attention_mask)
         hidden = self.embed(input_ids, pos)
         ctx = self.block_context(hidden, attention_mask, pos)
-        for i in range(self.split):
+        for i in range(layer):
             hidden = self.run_block(i, hidden, ctx)
         return hidden
 

@@ -62,6 +62,12 @@ class ActionConfig:
     # cube" ends in "cube", whose state need not say red), or a learned "attention" over them
     # (crossllm/action/command_pool.py; docs/recipe.md)
     command_pool: str = "last"
+    # which block's frozen states that pool reads: None, the split's (the states the CMT reads);
+    # a block number, the frozen LLM's states after that block, computed once per distinct
+    # command and kept (the LLM is frozen). A lower block has mixed the words less: a linear
+    # probe names the verb of an unseen verb ("shove red") for 96 % of commands at block 8 of
+    # SmolLM2, 83 % at block 15 (docs/recipe.md)
+    command_layer: Optional[int] = None
     # how many things of the scene a command can name (CLANT: 3 cube positions); > 0: the chunk
     # decoder points at one of them, supervised by the position the demonstration manipulated
     # (train.pointer_weight), and reads the scene through that pointer only (docs/recipe.md)
@@ -125,6 +131,12 @@ class ActionConfig:
               "action.observed_readout needs action.scene_token: true (its head reads the observed motion)")
         check(self.command_pool in COMMAND_POOLS,
               f"action.command_pool must be one of {', '.join(COMMAND_POOLS)}, got {self.command_pool!r}")
+        check(self.command_layer is None or (isinstance(self.command_layer, int)
+                                             and not isinstance(self.command_layer, bool) and self.command_layer >= 1),
+              f"action.command_layer must be null or a block number >= 1, got {self.command_layer!r}")
+        check(self.command_layer is None or (self.decoder == "chunk" and self.command_pool in ("mean", "last")),
+              "action.command_layer needs action.decoder: chunk and action.command_pool: mean or last "
+              f"(got decoder {self.decoder!r}, command_pool {self.command_pool!r})")
         check(self.chunk_choice in CHUNK_CHOICES,
               f"action.chunk_choice must be one of {', '.join(CHUNK_CHOICES)}, got {self.chunk_choice!r}")
         check(self.chunk_output in CHUNK_OUTPUTS,

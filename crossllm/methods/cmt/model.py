@@ -14,7 +14,8 @@ from torch import Tensor
 
 from ...action.lstm import ActionBatch, ActionEncoder, build_action_decoder
 from ...action.chunk import ChunkReadout
-from ...action.command_pool import AttentionPool, pool_command
+from ...action.command_pool import AttentionPool, CommandStates, pool_command
+from ...errors import ConfigError
 from ...model.cmt import ActionMemory, CrossmodalTransformer
 from ...model.modeling import CrossModel, CrossOutput, generate_in_chunks
 from ...action.scene_token import SceneToken
@@ -94,6 +95,12 @@ class CMTModel(CrossModel):
                                                    self.adapter.hidden_size if a.decoder == "chunk" else 0)
         if a.decoder == "chunk" and a.command_pool == "attention":  # which command tokens it reads
             self.command_pool = AttentionPool(self.adapter.hidden_size)
+        if a.command_layer is not None:
+            if not 1 <= a.command_layer <= self.adapter.num_blocks:
+                raise ConfigError(f"model.action.command_layer={a.command_layer} is out of range for "
+                                  f"{self.config.llm!r}: its frozen stack has blocks 1..{self.adapter.num_blocks}")
+            self._command_states = CommandStates(
+                lambda ids, mask: self.adapter.states_at(ids, mask, a.command_layer), a.command_pool)
         if a.scene_token:  # the colour of the moved cube as one more memory token (crossllm/action/scene_token.py)
             self.scene_token = SceneToken(a.vision_dim, a.joint_dim, a.chunk_slots, a.chunk_colours,
                                           self.action_encoder.output_size,
@@ -102,12 +109,15 @@ class CMTModel(CrossModel):
     def _query_normed(self, states: Tensor) -> Tensor:
         return states if self.cmt.query_norm is None else self.cmt.query_norm(states)
 
-    def command_state(self, low: Tensor, prompt_mask: Tensor) -> Tensor:
+    def command_state(self, low: Tensor, text: TextBatch) -> Tensor:
         """(B, hidden): what the chunk decoder reads of the command, from the frozen states at
-        the split through the CMT's query norm, pooled over the prompt by
-        ``model.action.command_pool`` (crossllm/action/command_pool.py). Decoder-only: the
-        last token has read the whole prompt; encoder-decoder: the encoder's state of the end."""
-        how = self.config.action.command_pool
+        the split through the CMT's query norm (or at ``model.action.command_layer``), pooled
+        over the prompt by ``model.action.command_pool`` (crossllm/action/command_pool.py).
+        Decoder-only: the last token has read the whole prompt; encoder-decoder: the encoder's
+        state of the end."""
+        if hasattr(self, "_command_states"):
+            return self._command_states(text.input_ids, text.prompt_mask)
+        how, prompt_mask = self.config.action.command_pool, text.prompt_mask
         if how == "attention":  # per token, then pooled: the pool's score reads normalised states
             return pool_command(self._query_normed(low), prompt_mask, how, self.command_pool).float()
         return self._query_normed(pool_command(low, prompt_mask, how)).float()
@@ -120,11 +130,11 @@ class CMTModel(CrossModel):
         if not hasattr(self.action_decoder, "fit_command_statistics") or not prompts:
             return
         text = self.tokenize(list(prompts))
-        low = self.lower(text.input_ids, text.attention_mask)
+        low = None if hasattr(self, "_command_states") else self.lower(text.input_ids, text.attention_mask)
         if hasattr(self, "command_pool"):
             self.command_pool.fit(self._query_normed(low), text.prompt_mask)
             return
-        self.action_decoder.fit_command_statistics(self.command_state(low, text.prompt_mask))
+        self.action_decoder.fit_command_statistics(self.command_state(low, text))
 
     def summary(self) -> str:
         return f"{super().summary()}, CMT width {self.cmt.width}"
@@ -200,7 +210,7 @@ class CMTModel(CrossModel):
         pooled = (h * w).sum(1) / w.sum(1).clamp(min=1.0)
         traj = readout = None
         if joints:
-            extra = {"command": self.command_state(low, text.prompt_mask)} \
+            extra = {"command": self.command_state(low, text)} \
                 if hasattr(self.action_decoder, "words") else {}
             if hasattr(self.action_decoder, "slot_keys"):
                 extra["return_readout"] = True
