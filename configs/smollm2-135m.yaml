@@ -29,13 +29,23 @@ model:
     # the command's frozen states averaged over its tokens, not the last token's ("push the red
     # cube" ends in "cube"; docs/recipe.md)
     command_pool: mean
+    # ... after block 2 of 30, not at the split: the words are still mostly themselves there
+    # (a linear probe names the verb of "shove red" for 97.5 % of commands at block 2, 86.7 % at
+    # block 15: benchmarks/command_probe.py), and from one frame the chunk reads the command
+    # only, not the CMT's output, which is mostly the phrasing's imprint there. The 9 phrasings'
+    # worst loss against the canonical command: 31.7 -> 2.8 points (seed 2; docs/recipe.md,
+    # "Reading the command")
+    command_layer: 2
+    observed_context_only: true
     # the chunk draws one choice of its pointer and verb head, not a blend of two motions that
     # misses the cube where a rephrased command makes them less sure: the 9 phrasings' mean
     # success 91.3/81.0/85.0 -> 94.4/85.2/89.5 % (seeds 0-2, the same weights; docs/recipe.md,
-    # "Drawing the motion"). chunk_output: linear with train.teacher_readout and
-    # model.action.observed_readout drew every motion on the path on 3 seeds, but describe lost
-    # its verbs on seed 2 (23.1 %): measured there, not shipped
+    # "Drawing the motion")
     chunk_choice: argmax
+    # the joints are the first joints plus the chunk's output, clipped to the data's range at
+    # inference, not a tanh: a saturated tanh held one motion of 12 off the path on seeds 1 and 2
+    # (successful 91.7 -> 100 %, seed 2; docs/recipe.md, "Drawing the motion")
+    chunk_output: linear
   cmt:
     # W·(x(action) − x(no action)): translate's at-rest input leaves the LLM exactly itself
     # (retention by construction), and no action-independent soft prompt can be learned
