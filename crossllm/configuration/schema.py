@@ -65,8 +65,8 @@ class ActionConfig:
     # which block's frozen states that pool reads: None, the split's (the states the CMT reads);
     # a block number, the frozen LLM's states after that block, computed once per distinct
     # command and kept (the LLM is frozen). A lower block has mixed the words less: a linear
-    # probe names the verb of an unseen verb ("shove red") for 96 % of commands at block 8 of
-    # SmolLM2, 83 % at block 15 (docs/recipe.md)
+    # probe names the verb of "shove red" and the other alternative verbs for 97.5 % of test
+    # commands after block 2 of SmolLM2, 86.7 % after block 15 (benchmarks/command_probe.py)
     command_layer: Optional[int] = None
     # how many things of the scene a command can name (CLANT: 3 cube positions); > 0: the chunk
     # decoder points at one of them, supervised by the position the demonstration manipulated
@@ -98,9 +98,9 @@ class ActionConfig:
     chunk_output: str = "tanh"
     # true: the chunk decoder reads the CMT's pooled output only where the action input is an
     # observed motion (describe, repeat action), not one frame (the scene protocol's execute).
-    # From one frame the CMT's output is mostly the phrasing's imprint: a linear probe reads the
-    # verb from it for ~45 % of test commands and the colour for ~40 %, and added to the command's
-    # frozen state it costs the pointer the colour of "Would you please push red" (docs/recipe.md)
+    # From one frame the CMT's output shows no motion; what varies in it is the phrasing, and
+    # added to the command's frozen state it cost the pointer the colour of "Would you please
+    # push red" (its success 68.3 -> 93.3 % without it, seed 2; docs/recipe.md, "Reading the command")
     observed_context_only: bool = False
 
     def output_horizon(self) -> int:
