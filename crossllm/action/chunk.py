@@ -12,8 +12,8 @@ position is nearly linear in the visual features, so "the named colour is at pos
 bilinear in command and scene); an MLP over ``[c, e]`` alone found it in none of the probe's
 runs. The output is a chunk of ``horizon - 1`` joint vectors, as ACT's and Diffusion
 Policy's action chunks, added to the first joints: before a tanh (PTAE's bound), or as they are
-and clipped to the data's range [-1, 1] at inference (``output="linear"``, the SmolLM2 config's and the quickstart's:
-a saturated tanh traps a joint at its bound, docs/recipe.md).
+and clipped to the data's range [-1, 1] at inference (``output="linear"``, the SmolLM2 config's
+and the quickstart's: a saturated tanh traps a joint at its bound, docs/recipe.md).
 
 With ``colours`` and ``verbs`` (the shipped configs) the conjunction is built, not learned: a
 pointer matches the command to the colour a linear reader sees at each slot, and the chunk
