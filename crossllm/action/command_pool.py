@@ -92,7 +92,7 @@ class CommandStates:
             pooled = pool_command(self.run(ids, mask), mask, self.pool).float()
             for j, i in enumerate(new):
                 self._kept[keys[i]] = pooled[j]
-        out = torch.stack([self._kept[k] for k in keys])
+        out = torch.stack([self._kept[k].to(input_ids.device) for k in keys])  # kept before a .to(device)?
         for k in keys:
             self._kept.move_to_end(k)
         while len(self._kept) > self.limit:
