@@ -14,14 +14,13 @@ Each figure is the mean over ``--seeds`` fits. Two minutes on 2 cores for SmolLM
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import ROOT, machine  # noqa: E402
+from common import ROOT, machine, write_json  # noqa: E402
 
 from crossllm import load_config  # noqa: E402
 from crossllm.evaluation.robustness import DEFAULT_PATTERNS, load_patterns, render  # noqa: E402
@@ -136,7 +135,7 @@ def main(argv: list[str] | None = None) -> dict:
               f"| {100 * right[1]['unseen colours']:.1f} |", flush=True)
     result = {"config": args.config, "seeds": args.seeds, "machine": machine(), "rows": rows}
     if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=2))
+        write_json(args.json, result)
     return result
 
 
