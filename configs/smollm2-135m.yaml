@@ -36,6 +36,8 @@ model:
     # worst loss against the canonical command: 31.7 -> 2.8 points (seed 2; docs/recipe.md,
     # "Reading the command")
     command_layer: 2
+    # on the compositional split this cost describe and repeat action the motion's direction
+    # (seed 0: 50 %, 100 % with false; docs/results.md): --set model.action.observed_context_only=false there
     observed_context_only: true
     # the chunk draws one choice of its pointer and verb head, not a blend of two motions that
     # misses the cube where a rephrased command makes them less sure: the 9 phrasings' mean
