@@ -27,7 +27,7 @@ STEPS = 200
 # The scene reading (2026-12-24) belongs to the chunk decoder, so it is off here too.
 MIX = ["model.action.decoder=lstm", "model.action.chunk_context=output", "model.cmt.dropout=0.25",
        "model.action.scene_token=false", "model.action.chunk_colours=0", "model.action.chunk_verbs=0",
-       "model.action.command_pool=last",
+       "model.action.command_pool=last", "model.action.command_layer=null", "model.action.observed_context_only=false",
        "train.lr_scale={cmt.residual: 10.0, action_decoder: 10.0, action_encoder: 2.0, cmt.action_in: 2.0}",
        "task.protocol=recorded", "task.execute_text_share=1.0",
        "task.signals={translate: 0.03, describe: 0.6, execute: 0.12, repeat_action: 0.15, repeat_language: 0.10}"]
