@@ -1,0 +1,110 @@
+"""The execute policy: a whole trajectory from the command's frozen token states and the first frame.
+
+An action-chunking transformer in the manner of ACT and SmolVLA's action expert: the
+conditioning tokens are the command's tokens (the frozen LLM's states after one lower block,
+standardised, projected), a few tokens read linearly from the first frame's vision and one of
+its joints; a small transformer encoder mixes them (the conjunction "the named colour is where
+the scene shows it" needs command and scene in one attention), and one learned query per
+output step reads the mixed tokens through a transformer decoder. Each query gives that step's
+joints as the first joints plus a change; training regresses the whole chunk (masked MSE).
+
+Every size comes from the data: the LLM's width, the vision and joint widths, the horizon.
+Nothing in here knows a colour, a verb or a scene position. A task may add auxiliary
+classification losses on the mixed tokens' mean (:meth:`PolicyHead.auxiliary_logits`), sized
+by the labels the task has; inference never reads them.
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+
+class PolicyHead(nn.Module):
+    """``forward(command (B, L, H), command_mask (B, L), first_joints (B, J), vision0 (B, V), steps)
+    -> (B, steps, J)`` joints in the data's normalised range."""
+
+    def __init__(self, command_size: int, vision_dim: int, joint_dim: int, horizon: int, width: int = 256,
+                 heads: int = 4, encoder_layers: int = 2, decoder_layers: int = 2, scene_tokens: int = 8,
+                 dropout: float = 0.0):
+        super().__init__()
+        self.horizon, self.joint_dim, self.scene_tokens, self.width = horizon, joint_dim, scene_tokens, width
+        self.register_buffer("command_mean", torch.zeros(command_size))
+        self.register_buffer("command_std", torch.ones(command_size))
+        self.words = nn.Linear(command_size, width)
+        self.scene = nn.Linear(max(vision_dim, 1), scene_tokens * width)
+        self.pose = nn.Linear(joint_dim, width)
+        # which kind each conditioning token is (command, scene slot, pose): attention needs to
+        # tell a word from a view of the scene, and the scene tokens from one another
+        self.kind = nn.Parameter(torch.randn(2 + scene_tokens, width) * 0.02)
+        self.positions = nn.Parameter(torch.randn(horizon - 1, width) * 0.02)
+        layer = dict(d_model=width, nhead=heads, dim_feedforward=4 * width, dropout=dropout,
+                     batch_first=True, norm_first=True, activation="gelu")
+        self.encoder = nn.TransformerEncoder(nn.TransformerEncoderLayer(**layer), encoder_layers,
+                                             enable_nested_tensor=False)
+        self.decoder = nn.TransformerDecoder(nn.TransformerDecoderLayer(**layer), decoder_layers)
+        self.norm = nn.LayerNorm(width)
+        self.out = nn.Linear(width, joint_dim)
+        nn.init.zeros_(self.out.weight)  # starts by holding the first pose
+        nn.init.zeros_(self.out.bias)
+        self.auxiliary = nn.ModuleDict()
+
+    @torch.no_grad()
+    def fit_command_statistics(self, states: Tensor, mask: Tensor) -> None:
+        """Per-feature mean and spread of the training commands' token states. The LLM is
+        frozen, so they never go stale; the tokens share most of their value, and Adam would
+        otherwise spend hundreds of steps learning to subtract it."""
+        tokens = states[mask.bool()].float()
+        std = tokens.std(0)
+        self.command_mean.copy_(tokens.mean(0))
+        self.command_std.copy_(std.clamp(min=1e-3 * float(std.max()) + 1e-8))
+
+    def add_auxiliary(self, name: str, shape: tuple[int, ...], classes: int) -> None:
+        """A classification head for a label of ``shape`` per sample (``()`` or ``(k,)``) with
+        ``classes`` values, read from the mixed tokens' mean."""
+        size = int(torch.Size(shape).numel())
+        if name not in self.auxiliary:
+            self.auxiliary[name] = nn.Linear(self.width, size * classes)
+        self._aux_shapes = {**getattr(self, "_aux_shapes", {}), name: (tuple(shape), classes)}
+
+    def memory(self, command: Tensor, command_mask: Tensor, first_joints: Tensor, vision0: Tensor) -> tuple[Tensor, Tensor]:
+        z = ((command.float() - self.command_mean) / self.command_std).to(self.words.weight.dtype)
+        words = self.words(z) + self.kind[0]
+        b = len(first_joints)
+        scene = self.scene(vision0.to(words.dtype)).view(b, self.scene_tokens, self.width) + self.kind[1:-1]
+        pose = (self.pose(first_joints.to(words.dtype)) + self.kind[-1])[:, None]
+        tokens = torch.cat([words, scene, pose], 1)
+        mask = torch.cat([command_mask.bool(), command_mask.new_ones(b, self.scene_tokens + 1).bool()], 1)
+        return self.encoder(tokens, src_key_padding_mask=~mask), mask
+
+    def auxiliary_logits(self, memory: Tensor, mask: Tensor) -> dict[str, Tensor]:
+        """``{name: (B, *shape, classes)}`` for each head :meth:`add_auxiliary` made."""
+        if not len(self.auxiliary):
+            return {}
+        w = mask.unsqueeze(-1).to(memory.dtype)
+        pooled = (memory * w).sum(1) / w.sum(1)
+        shapes = getattr(self, "_aux_shapes", {})
+        return {name: head(pooled).view(len(pooled), *shapes[name][0], shapes[name][1])
+                for name, head in self.auxiliary.items() if name in shapes}
+
+    def forward(self, command: Tensor, command_mask: Tensor, first_joints: Tensor, vision0: Tensor,
+                steps: int | None = None, return_auxiliary: bool = False):
+        steps = self.horizon - 1 if steps is None else steps
+        if steps > self.horizon - 1:
+            raise ValueError(f"the policy head predicts {self.horizon - 1} steps after the first "
+                             f"(action.horizon = {self.horizon}), {steps} were asked for")
+        memory, mask = self.memory(command, command_mask, first_joints, vision0)
+        queries = self.positions[:steps].expand(len(memory), -1, -1)
+        h = self.decoder(queries, memory, memory_key_padding_mask=~mask)
+        joints = first_joints[:, None].to(h.dtype) + self.out(self.norm(h))
+        if not self.training:  # no bound to saturate in training; the data's range at inference
+            joints = joints.clamp(-1.0, 1.0)
+        if return_auxiliary:
+            return joints, self.auxiliary_logits(memory, mask)
+        return joints
+
+
+def auxiliary_loss(logits: dict[str, Tensor], labels: dict[str, Tensor]) -> dict[str, Tensor]:
+    """Cross-entropy of each auxiliary head that has a label in ``labels``."""
+    return {name: F.cross_entropy(logits[name].flatten(0, -2).float(), labels[name].to(logits[name].device).flatten())
+            for name in logits if name in labels}
