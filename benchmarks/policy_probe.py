@@ -1,9 +1,11 @@
 """The execute policy head alone on the frozen LLM's states: which block, which phrasings, labels on/off.
 
 No CMT and no upper stack run for execute from the scene: the head (``crossllm/action/policy_head.py``)
-reads the execute prompt's token states after one frozen block and the first frame. This script
-trains the head alone (the states are computed once per distinct prompt), then judges all test
-trajectories: the canonical command, the paper's 9 phrasings and the unseen words.
+reads the execute prompt's token states after a low frozen block and the first frame. This script
+trains the head alone, as the full model trains it on execute steps (the states are computed
+once per distinct prompt), then judges all test trajectories: the canonical command, the
+paper's 9 phrasings and the unseen words. Minutes instead of a full run, for choosing a block,
+a width or a phrasing mix.
 
     python benchmarks/policy_probe.py --layer 2 --steps 1500
 """
@@ -25,6 +27,7 @@ from common import ROOT, machine  # noqa: E402
 
 from crossllm import load_config  # noqa: E402
 from crossllm.action.policy_head import PolicyHead, auxiliary_loss  # noqa: E402
+from crossllm.model.command_states import CommandStates  # noqa: E402
 from crossllm.evaluation.judge import SampleContext  # noqa: E402
 from crossllm.evaluation.robustness import DEFAULT_PATTERNS, render  # noqa: E402
 from crossllm.evaluation.runner import load_eval_dataset  # noqa: E402
@@ -36,27 +39,15 @@ from crossllm.training.train import build  # noqa: E402
 
 
 class States:
-    """Token states after ``layer`` of each distinct prompt, computed once."""
+    """Token states after ``layer`` of each distinct execute prompt, computed once."""
 
     def __init__(self, model, layer: int):
-        self.model, self.layer, self.kept = model, layer, {}
+        self.model = model
+        self.kept = CommandStates(lambda ids, mask: model.adapter.states_at(ids, mask, layer))
 
-    @torch.no_grad()
     def __call__(self, commands: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
-        prompts = [SIGNAL_PROMPTS["execute"].format(description=c) for c in commands]
-        new = sorted({p for p in prompts if p not in self.kept})
-        for i in range(0, len(new), 64):
-            text = self.model.tokenize(new[i:i + 64])
-            h = self.model.adapter.states_at(text.input_ids, text.attention_mask, self.layer).float()
-            for p, row, m in zip(new[i:i + 64], h, text.prompt_mask):
-                self.kept[p] = row[m.bool()]
-        rows = [self.kept[p] for p in prompts]
-        n = max(len(r) for r in rows)
-        out = torch.zeros(len(rows), n, rows[0].shape[-1])
-        mask = torch.zeros(len(rows), n, dtype=torch.bool)
-        for i, r in enumerate(rows):
-            out[i, :len(r)], mask[i, :len(r)] = r, True
-        return out, mask
+        text = self.model.tokenize([SIGNAL_PROMPTS["execute"].format(description=c) for c in commands])
+        return self.kept(text.input_ids, text.prompt_mask)
 
 
 def main() -> None:

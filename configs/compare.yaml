@@ -12,6 +12,7 @@ run:
     llm: smollm2-135m-instruct
     split: 15
     cmt: {null_baseline: true, residual_init: random}
+    action: {decoder: lstm}  # the recorded protocol's step-wise decoder, as measured
     lora: {rank: 8, alpha: 16, dropout: 0.05, soft_prompts: 4}
   data: {source: auto, vision_scaling: standard, vision_gain: 6.0}
   task:

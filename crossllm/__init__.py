@@ -11,7 +11,7 @@ __version__ = "0.1.0"
 
 _EXPORTS = {
     "CrossModel": "model.modeling", "CrossmodalTransformer": "model.cmt", "ActionEncoder": "action.lstm",
-    "ActionDecoder": "action.lstm", "ChunkDecoder": "action.chunk", "ScenePolicy": "action.policy",
+    "ActionDecoder": "action.lstm", "PolicyHead": "action.policy_head", "ScenePolicy": "action.policy",
     "ActionBatch": "action.lstm", "SplitAdapter": "adapters", "ADAPTERS": "adapters", "adapter_for": "adapters",
     "register_adapter": "adapters", "ModelConfig": "configuration.config", "CMTConfig": "configuration.config",
     "ActionConfig": "configuration.config", "RunConfig": "configuration.config", "load_config": "configuration.config",

@@ -16,18 +16,16 @@ data_app = typer.Typer(no_args_is_help=True, help="Data set commands.")
 app.add_typer(data_app, name="data")
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
-# crossllm's defaults are the CrossT5 paper's settings, made for an encoder-decoder LLM; a
-# decoder-only one trained on them learns an action-independent offset (docs/recipe.md)
-DEFAULTS_ON_DECODER_ONLY = (
-    "note: no --config, so this trains on crossllm's defaults (the CrossT5 paper's settings), on which a "
-    "decoder-only model learns to ignore the action (docs/recipe.md); the measured decoder-only recipe is "
-    "--config smollm2-135m --llm <model> --set model.split=null")
 
 
 def _config_path(name: Optional[str]) -> Optional[Path]:
-    """A path, or the name of a config shipped in configs/ (``quickstart`` -> configs/quickstart.yaml)."""
+    """A path, ``recipe``, or the name of a config shipped in configs/ (``quickstart``)."""
     if name is None:
         return None
+    if name in ("recipe", "recipe.yaml") and not Path(name).is_file():
+        from .configuration.config import RECIPE
+
+        return RECIPE
     p = Path(name)
     if p.is_file():
         return p
@@ -37,7 +35,8 @@ def _config_path(name: Optional[str]) -> Optional[Path]:
 
 @app.command()
 def train(
-    config: Optional[str] = typer.Option(None, "--config", "-c", help="YAML run config (path or name in configs/)."),
+    config: Optional[str] = typer.Option(None, "--config", "-c", help="YAML run config (path or name in configs/; "
+                                         "default: the recipe, crossllm/configuration/recipe.yaml)."),
     llm: Optional[str] = typer.Option(None, help="Base LLM: hub id, local dir, .gguf file or 'smollm2-135m-instruct'."),
     split: Optional[int] = typer.Option(None, help="Split point (encoder block / decoder block index)."),
     data: Optional[str] = typer.Option(None, help="CLANT directory, 'synthetic', or unset: $CROSSLLM_DATA, then the cache."),
@@ -58,13 +57,11 @@ def train(
     flags = {"model.llm": llm, "model.split": split, "data.source": data, "train.epochs": epochs,
              "train.max_steps": max_steps, "train.batch_size": batch_size, "out": out}
     overrides = [f"{k}={v}" for k, v in flags.items() if v is not None] + list(set_)
-    cfg = load_config(_config_path(config), overrides)
+    cfg = load_config(_config_path(config or "recipe"), overrides)  # no --config: the recipe
     cache = cfg.train.cache_dir
     typer.echo(f"writing to {Path(cfg.out).expanduser().resolve()}"  # nothing is written outside these
                + (f" and the cache {Path(cache).expanduser().resolve()}" if cache else ""))
     trainer = Trainer(cfg, progress=not quiet)
-    if config is None and not trainer.model.is_encoder_decoder:
-        typer.echo(DEFAULTS_ON_DECODER_ONLY)
     acc = trainer.accelerator
     if acc.distributed_type.value != "NO":  # what accelerate launch's config turned into
         typer.echo(f"accelerate: {acc.distributed_type.value}, {acc.num_processes} process(es), "

@@ -22,7 +22,7 @@ import pytest
 import yaml
 
 from crossllm.training.compare import CompareConfig, load_compare_config
-from crossllm.configuration.config import RunConfig, load_config, to_dict
+from crossllm.configuration.config import RECIPE, RunConfig, load_config, read_config_file, to_dict
 from crossllm.errors import ConfigError
 from crossllm.configuration.method_registry import config_class, method_names
 
@@ -260,7 +260,23 @@ def _is_run_config(path: Path) -> bool:
     return "accelerate" not in path.relative_to(CONFIGS).parts  # accelerate's own launcher files
 
 
-SHIPPED = sorted(p for p in CONFIGS.rglob("*.yaml") if _is_run_config(p))
+SHIPPED = sorted(p for p in CONFIGS.rglob("*.yaml") if _is_run_config(p)) + [RECIPE]
+
+
+def test_a_config_inherits_the_recipe_and_overrides_it_key_by_key(tmp_path):
+    recipe = load_config("recipe")
+    assert load_config(None).model.action.decoder == recipe.model.action.decoder == "policy"
+    smol = load_config(CONFIGS / "smollm2-135m.yaml")
+    assert smol.model.llm == "smollm2-135m-instruct" and smol.train == recipe.train and smol.task == recipe.task
+    gemma = load_config("gemma3-270m")  # a shipped name works in Python as on the command line
+    assert gemma.train.lr_scale["cmt.residual"] == 75.0 and gemma.train.max_steps == recipe.train.max_steps
+    assert gemma.model.cmt == recipe.model.cmt
+    (tmp_path / "a.yaml").write_text("base: b.yaml\ntrain: {lr: 0.5}\n")
+    (tmp_path / "b.yaml").write_text("base: a.yaml\n")
+    with pytest.raises(ConfigError, match="base: keys form a circle"):
+        load_config(tmp_path / "a.yaml")
+    with pytest.raises(ConfigError, match=r"config file 'nope' does not exist \(a path, 'recipe', or a name"):
+        load_config("nope")
 
 
 def test_configs_folder_holds_what_this_file_walks():
@@ -286,12 +302,14 @@ def _lookup(tree: dict, path: tuple):
     return tree
 
 
-@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: str(p.relative_to(CONFIGS)))
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
 def test_every_key_of_a_shipped_config_reaches_a_field(path):
     """Each key path of the YAML is in the loaded config's to_dict, with the YAML's value:
     nothing is dropped. A comparison's run.model holds several methods' sections: each key
     must reach the config of at least one of its methods."""
     data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    if "base" in data:  # the recipe under it: its keys must reach fields too (the file's own win)
+        data = read_config_file(path)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no "is read by method ..." either: a shipped config is exact
         if "run" in data or "methods" in data:

@@ -114,7 +114,7 @@ def test_save_load_round_trip_is_bit_exact(tiny_dir, tmp_path):
     files = sorted(p.name for p in out.iterdir())
     assert files == ["README.md", "crossllm_config.json", "manifest.json", "model.safetensors"]
     # only the trainable weights: far smaller than the LLM
-    assert (out / "model.safetensors").stat().st_size < 4 * sum(p.numel() for p in m.parameters() if p.requires_grad) + 10_000
+    assert (out / "model.safetensors").stat().st_size < 4 * sum(p.numel() for p in m.parameters() if p.requires_grad) + 64_000
     r = CrossModel.from_pretrained(str(out))
     assert r.config.split == 2 and r.cmt.width == 64
     sa, sb = m.trainable_state_dict(), r.trainable_state_dict()

@@ -88,9 +88,7 @@ from crossllm.configuration.config import load_config
 from crossllm.data import make_synthetic
 model_dir, out = sys.argv[1:3]
 cfg = load_config(None, [f"model.llm={model_dir}", f"out={out}", "train.device=cpu", "train.max_steps=6",
-    "train.batch_size=4", "model.action.decoder=chunk", "model.action.chunk_slots=3",
-    "model.action.chunk_colours=6", "model.action.chunk_verbs=4", "model.action.scene_token=true",
-    "model.action.observed_readout=true", "train.teacher_readout=true", "task.describe_action=trajectory",
+    "train.batch_size=4", "task.describe_action=trajectory",
     "task.signals={translate: 0.3, execute: 0.4, describe: 0.3}"])
 result = T.Trainer(cfg, dataset=make_synthetic(n_arrangements=4), progress=False).fit()
 with open(os.path.join(out + "-logs", f"signals-rank{os.environ.get('RANK', '0')}.json"), "w") as f:
@@ -269,9 +267,10 @@ def test_frozen_llm_in_half_precision_trains_and_reloads(family, dtype, tiny_dir
 
 
 @pytest.mark.slow
-def test_ddp_trains_the_scene_reading_parts(tiny_dir, tmp_path):
-    """The scene reader, the verb head and the scene token learn from their own losses, which a
-    translate step does not have: DDP must still finish every step's gradient reduction."""
+def test_ddp_trains_the_policy_head_and_its_auxiliary_heads(tiny_dir, tmp_path):
+    """An execute step of the policy head leaves the CMT without a gradient, and the auxiliary
+    heads learn from their own losses, which a translate step does not have: DDP must still
+    finish every step's gradient reduction."""
     worker = tmp_path / "scene_worker.py"
     worker.write_text(SCENE_WORKER)
     (tmp_path / "run-logs").mkdir()

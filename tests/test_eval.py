@@ -63,18 +63,17 @@ def test_eval_writes_every_file_with_the_documented_schema(evaluated):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     assert set(m["files"]) == set(pngs) | {"metrics.json", "report.md", "predictions.jsonl"}
     assert m["schema_version"] == 2
-    assert set(m) == {"schema_version", *SIGNALS, "execute_recorded", "translate_retention", "robustness", "unseen_words",
+    assert set(m) == {"schema_version", *SIGNALS, "translate_retention", "robustness", "unseen_words",
                       "parameters", "checkpoint", "data", "training", "evaluation", "checkpoints", "files"}
-    # the scene protocol's execute, and beside it the same model given the recorded inputs
-    for split in ("train", "test"):
-        rec, scene = m["execute_recorded"][split], m["execute"][split]
-        assert rec["n"] == scene["n"] == LIMIT and set(rec["judge"]) == set(scene["judge"])
     for signal in SIGNALS:
         for split in ("train", "test"):
             e = m[signal][split]
             assert e["n"] == LIMIT
-            lang = e["language"]
-            _share(lang["empty_share"])
+            # execute from the scene is the policy head's trajectory alone: it has no text
+            lang = e.get("language") or {"target": "none"}
+            assert (signal == "execute") == (lang["target"] == "none"), signal
+            if signal != "execute":
+                _share(lang["empty_share"])
             sens = e.get("sensitivity")
             if signal in ("describe", "repeat_action"):
                 assert set(sens) == {"n", "action_sensitivity", "distinct_outputs"}
@@ -89,7 +88,7 @@ def test_eval_writes_every_file_with_the_documented_schema(evaluated):
             else:
                 assert sens is None
             if signal in ("execute", "repeat_action"):
-                assert lang["target"] == "empty" and set(lang) == {"target", "empty_share"}
+                assert signal == "execute" or (lang["target"] == "empty" and set(lang) == {"target", "empty_share"})
                 assert set(e["judge"]) == {"n", "action_ok", "successful", "perfect"}
                 for k in ("action_ok", "successful", "perfect"):
                     _share(e["judge"][k])

@@ -19,18 +19,10 @@ import pytest
 from crossllm import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
-STEPS = 200
-# The recorded-protocol recipe of 2026-12-22 (the shipped config before the scene protocol),
-# which learns these checks in 200 steps. The shipped scene recipe needs far more execute
-# steps than a CI test can afford: at 500 steps (describe 40 %, execute 50 %) describe passed
-# here and execute did not (NRMSE 4.88 % against the 4.49 % asked for), 2026-12-23.
-# The scene reading (2026-12-24) belongs to the chunk decoder, so it is off here too.
-MIX = ["model.action.decoder=lstm", "model.action.chunk_context=output", "model.cmt.dropout=0.25",
-       "model.action.scene_token=false", "model.action.chunk_colours=0", "model.action.chunk_verbs=0",
-       "model.action.command_pool=last", "model.action.command_layer=null", "model.action.observed_context_only=false",
-       "train.lr_scale={cmt.residual: 10.0, action_decoder: 10.0, action_encoder: 2.0, cmt.action_in: 2.0}",
-       "task.protocol=recorded", "task.execute_text_share=1.0",
-       "task.signals={translate: 0.03, describe: 0.6, execute: 0.12, repeat_action: 0.15, repeat_language: 0.10}"]
+STEPS = 300
+# The shipped recipe with more describe steps: describe learns its verbs from text steps, and
+# the policy head learns execute in far fewer steps than the recipe gives it.
+MIX = ["task.signals={translate: 0.03, describe: 0.45, execute: 0.35, repeat_action: 0.12, repeat_language: 0.05}"]
 
 pytestmark = pytest.mark.slow
 

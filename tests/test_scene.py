@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from crossllm import ScenePolicy, load_config
-from crossllm.action.chunk import ChunkDecoder
+from crossllm.action.policy_head import PolicyHead
 from crossllm.data import make_synthetic
 from crossllm.errors import ConfigError
 from crossllm.evaluation.judge import expected_action
@@ -23,11 +23,13 @@ from crossllm.tasks.signals import signal_action
 from crossllm.training.train import build
 
 
-@pytest.fixture(scope="module", params=["chunk", "lstm"])
+@pytest.fixture(scope="module", params=["llama", "t5"])
 def scene(request, tiny_dir):
-    cfg = load_config(None, [f"model.llm={tiny_dir('llama')}", "data.source=synthetic",
-                             f"model.action.decoder={request.param}"])
+    cfg = load_config(None, [f"model.llm={tiny_dir(request.param)}", "data.source=synthetic"])
     dataset, model, task = build(cfg, dataset=make_synthetic(n_arrangements=4))
+    with torch.no_grad():  # a new head holds the first pose whatever it reads; as if trained a little
+        torch.manual_seed(0)
+        model.action_decoder.out.weight.normal_(0.0, 0.05)
     model.eval()
     return dataset, model, task
 
@@ -85,11 +87,11 @@ def test_execute_is_act_on_the_task_batch(scene):
     commands = [p.split(":", 1)[1].strip() for p in batch.prompts]
     got = model.execute(commands, [{"joints": s.joints[0], "vision": s.vision[0]} for s in samples])
     want = model.act(batch.prompts, actions=batch.action)
-    for g, w in zip(got, want):
-        np.testing.assert_allclose(g, w, atol=1e-5)
+    for g, w in zip(got, want):  # degrees: float32 rounding of another batch's padding is ~1e-4
+        np.testing.assert_allclose(g, w, atol=1e-3)
     lerobot = model.execute(commands[:1], [{"observation.state": samples[0].joints[0][None],
                                             "observation.environment_state": samples[0].vision[0]}])
-    np.testing.assert_allclose(lerobot[0], got[0], atol=1e-5)
+    np.testing.assert_allclose(lerobot[0], got[0], atol=1e-3)
 
 
 def test_a_recording_is_not_an_observation(scene):
@@ -165,21 +167,65 @@ def test_command_following_fails_a_blind_model(scene):
     assert blind["command_following"] == 0.0
 
 
-def test_chunk_decoder_config_and_limits(tiny_dir):
-    with pytest.raises(ConfigError, match="action.decoder must be one of lstm, chunk, got 'gru'"):
-        load_config(None, [f"model.llm={tiny_dir('llama')}", "model.action.decoder=gru"])
+def test_execute_runs_nothing_at_or_above_the_split(scene, monkeypatch):
+    """The policy head reads the command's frozen states after a low block and the first frame:
+    neither the lower stack to the split, nor the CMT, nor the upper stack runs for execute."""
+    dataset, model, _ = scene
+    s = dataset.split("test")[0]
+    want = model.execute(["push red"], [(s.joints[0], s.vision[0])])[0]
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the split ran for execute")
+
+    monkeypatch.setattr(model.cmt, "forward", forbidden)
+    monkeypatch.setattr(model, "lower", forbidden)
+    monkeypatch.setattr(model.adapter, "upper_logits", forbidden)
+    model._command_states._kept.clear()  # the command's states are computed again, below the split
+    np.testing.assert_allclose(model.execute(["push red"], [(s.joints[0], s.vision[0])])[0], want, atol=1e-3)
+
+
+def test_decoder_config_errors_name_the_fix(tiny_dir):
+    llm = f"model.llm={tiny_dir('llama')}"
+    with pytest.raises(ConfigError, match="action.decoder must be one of policy, lstm, got 'gru'"):
+        load_config(None, [llm, "model.action.decoder=gru"])
     with pytest.raises(ConfigError, match="task.protocol"):
-        load_config(None, [f"model.llm={tiny_dir('llama')}", "task.protocol=video"])
-    dec = ChunkDecoder(8, 30, 10, horizon=20)
-    ctx, j0, v = torch.randn(2, 8), torch.rand(2, 10) * 2 - 1, torch.randn(2, 20, 30)
-    out = dec(ctx, j0, v, 19)
-    assert out.shape == (2, 19, 10) and out.abs().max() < 1
-    torch.testing.assert_close(dec(ctx, j0, v, 7), out[:, :7])  # fewer steps: a prefix
-    v2 = v.clone()
-    v2[:, 1:] = torch.randn(2, 19, 30)
-    torch.testing.assert_close(dec(ctx, j0, v2, 19), out)  # reads the first frame only
-    with pytest.raises(ValueError, match="predicts 19 steps after the first"):
-        dec(ctx, j0, v, 20)
+        load_config(None, [llm, "task.protocol=video"])
+    # the scene protocol gives one frame; the LSTM reads the recorded vision of every step
+    with pytest.raises(ConfigError, match="set model.action.decoder: policy, or task.protocol: recorded"):
+        load_config(None, [llm, "model.action.decoder=lstm"])
+    assert load_config(None, [llm, "model.action.decoder=lstm", "task.protocol=recorded"]).model.action.decoder == "lstm"
+    # a setting of the decoder not in use is an error, as an unknown key is
+    with pytest.raises(ConfigError, match="action.policy_width is a setting of action.decoder: policy"):
+        load_config(None, [llm, "model.action.decoder=lstm", "task.protocol=recorded", "model.action.policy_width=64"])
+    with pytest.raises(ConfigError, match="action.decoder_layers is a setting of action.decoder: lstm"):
+        load_config(None, [llm, "model.action.decoder_layers=1"])
+    with pytest.raises(ConfigError, match="execute trains no text at all"):
+        load_config(None, [llm, "task.execute_text_share=0.5"])
+    # the chunk decoder's keys: dropped at the value that is now behaviour, refused otherwise
+    assert load_config(None, [llm, "model.action.chunk_slots=0", "train.teacher_readout=false"])
+    with pytest.raises(ConfigError, match=r"model.action.chunk_slots = 3 was removed: the chunk decoder was replaced"):
+        load_config(None, [llm, "model.action.chunk_slots=3"])
+    with pytest.raises(ConfigError, match=r"train.pointer_weight = 0.5 was removed"):
+        load_config(None, [llm, "train.pointer_weight=0.5"])
+
+
+def test_policy_head_sizes_come_from_the_data_and_limits():
+    torch.manual_seed(0)
+    head = PolicyHead(16, vision_dim=7, joint_dim=5, horizon=12, width=32)
+    cmd, mask = torch.randn(3, 4, 16), torch.tensor([[1, 1, 1, 0], [1, 1, 0, 0], [1, 1, 1, 1]]).bool()
+    j0, v0 = torch.rand(3, 5) * 2 - 1, torch.randn(3, 7)
+    head.eval()
+    out = head(cmd, mask, j0, v0)
+    assert out.shape == (3, 11, 5) and out.abs().max() <= 1
+    torch.testing.assert_close(out, j0[:, None].expand(-1, 11, -1).clamp(-1, 1))  # starts by holding the first pose
+    with pytest.raises(ValueError, match=r"predicts 11 steps after the first \(model.action.horizon = 12\)"):
+        head(cmd, mask, j0, v0, 12)
+    with torch.no_grad():
+        head.out.weight.normal_()
+    padded = cmd.clone()
+    padded[0, 3] = 99.0  # padding is never read
+    torch.testing.assert_close(head(padded, mask, j0, v0), head(cmd, mask, j0, v0))
+    assert not torch.allclose(head(cmd, mask, j0, v0 + 1), head(cmd, mask, j0, v0))  # it reads the scene
 
 
 def _readme_block(heading_text: str) -> str:
@@ -212,39 +258,30 @@ def test_the_readme_execute_example_runs_as_written(tiny_dir, tmp_path, monkeypa
     np.testing.assert_array_equal(env["next_joints"], env["trajectory"][1])
 
 
-def test_the_pointer_is_supervised_by_the_cube_the_demonstration_moved(tiny_dir):
-    cfg = load_config(None, [f"model.llm={tiny_dir('llama')}", "data.source=synthetic",
-                             "model.action.decoder=chunk", "model.action.chunk_slots=3"])
+def test_auxiliary_labels_train_their_heads_and_a_switch_turns_them_off(tiny_dir, tmp_path):
+    from crossllm import CrossModel
+
+    cfg = load_config(None, [f"model.llm={tiny_dir('llama')}", "data.source=synthetic"])
     dataset, model, task = build(cfg, dataset=make_synthetic(n_arrangements=4))
     train = dataset.split("train")
     batch = task.batch("execute", "train", list(range(6)), torch.Generator().manual_seed(0))
-    assert batch.pointer_target.tolist() == [train[i].position_index for i in range(6)]
-    assert task.batch("translate", "train", [0, 1], None).pointer_target is None
+    assert batch.labels["moved"].tolist() == [train[i].position_index for i in range(6)]
+    assert batch.labels["arrangement"].shape == (6, 3)
+    assert task.batch("translate", "train", [0, 1], None).labels is None
     total, logs = task.loss(batch)
-    assert logs["pointer"] > 0 and float(total.detach()) > logs["action"]
-    total.backward()  # the pointer's cross-entropy reaches its query and keys
-    assert model.action_decoder.slot_query.weight.grad.abs().sum() > 0
-    assert model.action_decoder.slot_keys.weight.grad.abs().sum() > 0
+    assert {"verb", "moved", "arrangement"} <= set(logs) and float(total.detach()) > logs["action"]
+    total.backward()
+    assert model.action_decoder.auxiliary["verb"].proj.weight.grad.abs().sum() > 0
+    # a checkpoint keeps the heads (training resumes with them); inference never reads them
+    model.eval()
+    s = dataset.split("test")[0]
+    want = model.execute(["push red"], [(s.joints[0], s.vision[0])])[0]
+    loaded = CrossModel.from_pretrained(str(model.save_pretrained(tmp_path / "ckpt")))
+    assert set(loaded.action_decoder.auxiliary) == {"verb", "moved", "arrangement"}
+    np.testing.assert_allclose(loaded.execute(["push red"], [(s.joints[0], s.vision[0])])[0], want, atol=1e-5)
 
-    few = load_config(None, [f"model.llm={tiny_dir('llama')}", "data.source=synthetic",
-                             "model.action.decoder=chunk", "model.action.chunk_slots=2"])
-    _, _, task2 = build(few, dataset=dataset)
-    right = [i for i, s in enumerate(train) if s.position_index == 2][:2]
-    with pytest.raises(ValueError, match=r"scene position 2 \(counting from 0\), but model.action.chunk_slots is 2"):
-        task2.loss(task2.batch("execute", "train", right, None))
-    with pytest.raises(ConfigError, match="action.chunk_slots must be an integer >= 0"):
-        load_config(None, [f"model.llm={tiny_dir('llama')}", "model.action.chunk_slots=-1"])
-
-
-def test_with_slots_the_scene_reaches_the_chunk_only_through_the_pointer():
-    torch.manual_seed(0)
-    dec = ChunkDecoder(8, 30, 10, horizon=12, slots=3)
-    ctx, j0 = torch.randn(4, 8), torch.rand(4, 10) * 2 - 1
-    v, other = torch.randn(4, 12, 30), torch.randn(4, 12, 30)
-    out, readout = dec(ctx, j0, v, 11, return_readout=True)
-    assert readout.pointer.shape == (4, 3) and readout.scene is None and readout.verb is None
-    assert not torch.allclose(dec(ctx, j0, other, 11), out)  # another scene: another cube
-    with torch.no_grad():  # a pointer blind to the scene: the chunk is too
-        dec.slot_keys.weight.zero_()
-        dec.slot_keys.bias.zero_()
-    torch.testing.assert_close(dec(ctx, j0, other, 11), dec(ctx, j0, v, 11))
+    off = load_config(None, [f"model.llm={tiny_dir('llama')}", "data.source=synthetic", "task.auxiliary_labels=false"])
+    _, model2, task2 = build(off, dataset=dataset)
+    assert len(model2.action_decoder.auxiliary) == 0
+    batch2 = task2.batch("execute", "train", list(range(6)), None)
+    assert batch2.labels is None and set(task2.loss(batch2)[1]) == {"loss", "language", "action"}

@@ -12,8 +12,7 @@ from crossllm.training.train import build
 
 @pytest.fixture(scope="module")
 def tiny(tiny_dir):
-    cfg = load_config(None, [f"model.llm={tiny_dir('llama')}", "data.source=synthetic",
-                             "model.action.decoder=chunk", "model.action.chunk_slots=3"])
+    cfg = load_config(None, [f"model.llm={tiny_dir('llama')}", "data.source=synthetic"])
     dataset, model, task = build(cfg, dataset=make_synthetic(n_arrangements=4))
     model.eval()
     return model, task

@@ -224,17 +224,3 @@ class ActionDecoder(nn.Module):
             joints = torch.tanh(self.out(x))
             outputs.append(F.pad(joints, (0, 0, 0, b - n)))
         return torch.stack(outputs, dim=1)
-
-
-def build_action_decoder(context_size: int, cfg, command_size: int = 0) -> nn.Module:
-    """``cfg.decoder`` (``model.action.decoder``) of an ActionConfig: PTAE's step-wise LSTM
-    ("lstm") or the scene protocol's chunk decoder ("chunk", ``crossllm/action/chunk.py``), which
-    also reads a ``command_size`` state of the command where that is > 0."""
-    if cfg.decoder == "chunk":
-        from .chunk import ChunkDecoder
-
-        return ChunkDecoder(context_size, cfg.vision_dim, cfg.joint_dim, cfg.output_horizon(), cfg.chunk_hidden,
-                            command_size=command_size, slots=cfg.chunk_slots,
-                            colours=cfg.chunk_colours, verbs=cfg.chunk_verbs,
-                            choice=cfg.chunk_choice, output=cfg.chunk_output)
-    return ActionDecoder(context_size, cfg.vision_dim, cfg.joint_dim, cfg.hidden, cfg.decoder_layers)

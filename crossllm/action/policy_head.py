@@ -1,17 +1,19 @@
 """The execute policy: a whole trajectory from the command's frozen token states and the first frame.
 
 An action-chunking transformer in the manner of ACT and SmolVLA's action expert: the
-conditioning tokens are the command's tokens (the frozen LLM's states after one lower block,
-standardised, projected), a few tokens read linearly from the first frame's vision and one of
-its joints; a small transformer encoder mixes them (the conjunction "the named colour is where
-the scene shows it" needs command and scene in one attention), and one learned query per
-output step reads the mixed tokens through a transformer decoder. Each query gives that step's
-joints as the first joints plus a change; training regresses the whole chunk (masked MSE).
+conditioning tokens are the command's tokens (the frozen LLM's states after a low block,
+standardised, projected), a few tokens read linearly from the first frame's vision, one of
+its joints and, where the input is an observed motion (describe, repeat action), one of the
+CMT's pooled output. A small transformer encoder mixes them (the conjunction "the named
+colour is where the scene shows it" needs command and scene in one attention), and one
+learned query per output step reads the mixed tokens through a transformer decoder. Each
+query gives that step's joints as the first joints plus a change; training regresses the
+whole chunk (masked MSE).
 
 Every size comes from the data: the LLM's width, the vision and joint widths, the horizon.
 Nothing in here knows a colour, a verb or a scene position. A task may add auxiliary
-classification losses on the mixed tokens' mean (:meth:`PolicyHead.auxiliary_logits`), sized
-by the labels the task has; inference never reads them.
+classification heads on the mixed tokens' mean (:meth:`PolicyHead.add_auxiliary`), sized by
+the labels it has; inference never reads them.
 """
 from __future__ import annotations
 
@@ -19,13 +21,30 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+AUXILIARY_PREFIX = "auxiliary."
+
+
+class _AuxiliaryHead(nn.Module):
+    """A linear classifier for a label of ``shape`` with ``classes`` values; ``spec`` keeps both
+    in the checkpoint so that a loaded model can rebuild the head before its weights load."""
+
+    def __init__(self, width: int, shape: tuple[int, ...], classes: int):
+        super().__init__()
+        self.shape, self.classes = tuple(shape), classes
+        self.register_buffer("spec", torch.tensor([classes, *shape], dtype=torch.long))
+        self.proj = nn.Linear(width, int(torch.Size(shape).numel()) * classes)
+
+    def forward(self, pooled: Tensor) -> Tensor:
+        return self.proj(pooled).view(len(pooled), *self.shape, self.classes)
+
 
 class PolicyHead(nn.Module):
-    """``forward(command (B, L, H), command_mask (B, L), first_joints (B, J), vision0 (B, V), steps)
-    -> (B, steps, J)`` joints in the data's normalised range."""
+    """``forward(command (B, L, H), command_mask (B, L), first_joints (B, J), vision0 (B, V),
+    steps, context (B, C) | None, context_mask (B,) | None) -> (B, steps, J)`` joints in the
+    data's normalised range."""
 
-    def __init__(self, command_size: int, vision_dim: int, joint_dim: int, horizon: int, width: int = 256,
-                 heads: int = 4, encoder_layers: int = 2, decoder_layers: int = 2, scene_tokens: int = 8,
+    def __init__(self, command_size: int, vision_dim: int, joint_dim: int, horizon: int, width: int = 128,
+                 context_size: int = 0, heads: int = 4, layers: int = 2, scene_tokens: int = 8,
                  dropout: float = 0.0):
         super().__init__()
         self.horizon, self.joint_dim, self.scene_tokens, self.width = horizon, joint_dim, scene_tokens, width
@@ -34,15 +53,15 @@ class PolicyHead(nn.Module):
         self.words = nn.Linear(command_size, width)
         self.scene = nn.Linear(max(vision_dim, 1), scene_tokens * width)
         self.pose = nn.Linear(joint_dim, width)
-        # which kind each conditioning token is (command, scene slot, pose): attention needs to
-        # tell a word from a view of the scene, and the scene tokens from one another
-        self.kind = nn.Parameter(torch.randn(2 + scene_tokens, width) * 0.02)
+        self.context = nn.Linear(context_size, width) if context_size else None
+        # which kind each conditioning token is (command, scene slot, pose, context): attention
+        # needs to tell a word from a view of the scene, and the scene tokens from one another
+        self.kind = nn.Parameter(torch.randn(3 + scene_tokens, width) * 0.02)
         self.positions = nn.Parameter(torch.randn(horizon - 1, width) * 0.02)
         layer = dict(d_model=width, nhead=heads, dim_feedforward=4 * width, dropout=dropout,
                      batch_first=True, norm_first=True, activation="gelu")
-        self.encoder = nn.TransformerEncoder(nn.TransformerEncoderLayer(**layer), encoder_layers,
-                                             enable_nested_tensor=False)
-        self.decoder = nn.TransformerDecoder(nn.TransformerDecoderLayer(**layer), decoder_layers)
+        self.encoder = nn.TransformerEncoder(nn.TransformerEncoderLayer(**layer), layers, enable_nested_tensor=False)
+        self.decoder = nn.TransformerDecoder(nn.TransformerDecoderLayer(**layer), layers)
         self.norm = nn.LayerNorm(width)
         self.out = nn.Linear(width, joint_dim)
         nn.init.zeros_(self.out.weight)  # starts by holding the first pose
@@ -55,27 +74,40 @@ class PolicyHead(nn.Module):
         frozen, so they never go stale; the tokens share most of their value, and Adam would
         otherwise spend hundreds of steps learning to subtract it."""
         tokens = states[mask.bool()].float()
-        std = tokens.std(0)
+        std = tokens.std(0) if len(tokens) > 1 else torch.ones_like(tokens[0])
         self.command_mean.copy_(tokens.mean(0))
         self.command_std.copy_(std.clamp(min=1e-3 * float(std.max()) + 1e-8))
 
     def add_auxiliary(self, name: str, shape: tuple[int, ...], classes: int) -> None:
         """A classification head for a label of ``shape`` per sample (``()`` or ``(k,)``) with
         ``classes`` values, read from the mixed tokens' mean."""
-        size = int(torch.Size(shape).numel())
         if name not in self.auxiliary:
-            self.auxiliary[name] = nn.Linear(self.width, size * classes)
-        self._aux_shapes = {**getattr(self, "_aux_shapes", {}), name: (tuple(shape), classes)}
+            self.auxiliary[name] = _AuxiliaryHead(self.width, shape, classes).to(self.out.weight.device)
 
-    def memory(self, command: Tensor, command_mask: Tensor, first_joints: Tensor, vision0: Tensor) -> tuple[Tensor, Tensor]:
+    def add_auxiliary_from_state(self, state: dict[str, Tensor], prefix: str) -> None:
+        """Rebuild the auxiliary heads a saved state (keys under ``prefix``) holds."""
+        head = prefix + AUXILIARY_PREFIX
+        for key, spec in state.items():
+            if key.startswith(head) and key.endswith(".spec"):
+                classes, *shape = (int(v) for v in spec.tolist())
+                self.add_auxiliary(key[len(head):-len(".spec")], tuple(shape), classes)
+
+    def memory(self, command: Tensor, command_mask: Tensor, first_joints: Tensor, vision0: Tensor,
+               context: Tensor | None = None, context_mask: Tensor | None = None) -> tuple[Tensor, Tensor]:
         z = ((command.float() - self.command_mean) / self.command_std).to(self.words.weight.dtype)
         words = self.words(z) + self.kind[0]
         b = len(first_joints)
-        scene = self.scene(vision0.to(words.dtype)).view(b, self.scene_tokens, self.width) + self.kind[1:-1]
-        pose = (self.pose(first_joints.to(words.dtype)) + self.kind[-1])[:, None]
-        tokens = torch.cat([words, scene, pose], 1)
-        mask = torch.cat([command_mask.bool(), command_mask.new_ones(b, self.scene_tokens + 1).bool()], 1)
-        return self.encoder(tokens, src_key_padding_mask=~mask), mask
+        scene = self.scene(vision0.to(words.dtype)).view(b, self.scene_tokens, self.width) + self.kind[1:-2]
+        pose = (self.pose(first_joints.to(words.dtype)) + self.kind[-2])[:, None]
+        tokens = [words, scene, pose]
+        mask = [command_mask.bool(), command_mask.new_ones(b, self.scene_tokens + 1).bool()]
+        if self.context is not None:
+            if context is None:  # no observed motion in this batch: the token is masked out
+                context, context_mask = words.new_zeros(b, self.context.in_features), None
+            tokens.append((self.context(context.to(words.dtype)) + self.kind[-1])[:, None])
+            seen = command_mask.new_zeros(b).bool() if context_mask is None else context_mask.bool()
+            mask.append(seen[:, None])
+        return self.encoder(torch.cat(tokens, 1), src_key_padding_mask=~torch.cat(mask, 1)), torch.cat(mask, 1)
 
     def auxiliary_logits(self, memory: Tensor, mask: Tensor) -> dict[str, Tensor]:
         """``{name: (B, *shape, classes)}`` for each head :meth:`add_auxiliary` made."""
@@ -83,17 +115,16 @@ class PolicyHead(nn.Module):
             return {}
         w = mask.unsqueeze(-1).to(memory.dtype)
         pooled = (memory * w).sum(1) / w.sum(1)
-        shapes = getattr(self, "_aux_shapes", {})
-        return {name: head(pooled).view(len(pooled), *shapes[name][0], shapes[name][1])
-                for name, head in self.auxiliary.items() if name in shapes}
+        return {name: head(pooled) for name, head in self.auxiliary.items()}
 
     def forward(self, command: Tensor, command_mask: Tensor, first_joints: Tensor, vision0: Tensor,
-                steps: int | None = None, return_auxiliary: bool = False):
+                steps: int | None = None, context: Tensor | None = None, context_mask: Tensor | None = None,
+                return_auxiliary: bool = False):
         steps = self.horizon - 1 if steps is None else steps
         if steps > self.horizon - 1:
             raise ValueError(f"the policy head predicts {self.horizon - 1} steps after the first "
-                             f"(action.horizon = {self.horizon}), {steps} were asked for")
-        memory, mask = self.memory(command, command_mask, first_joints, vision0)
+                             f"(model.action.horizon = {self.horizon}), {steps} were asked for")
+        memory, mask = self.memory(command, command_mask, first_joints, vision0, context, context_mask)
         queries = self.positions[:steps].expand(len(memory), -1, -1)
         h = self.decoder(queries, memory, memory_key_padding_mask=~mask)
         joints = first_joints[:, None].to(h.dtype) + self.out(self.norm(h))
@@ -106,5 +137,12 @@ class PolicyHead(nn.Module):
 
 def auxiliary_loss(logits: dict[str, Tensor], labels: dict[str, Tensor]) -> dict[str, Tensor]:
     """Cross-entropy of each auxiliary head that has a label in ``labels``."""
-    return {name: F.cross_entropy(logits[name].flatten(0, -2).float(), labels[name].to(logits[name].device).flatten())
-            for name in logits if name in labels}
+    out = {}
+    for name in logits:
+        if name in labels:
+            target = labels[name].to(logits[name].device)
+            if int(target.max()) >= logits[name].shape[-1]:
+                raise ValueError(f"auxiliary label {name!r} has value {int(target.max())}, but its head was "
+                                 f"built for {logits[name].shape[-1]} classes (the labels of the training data)")
+            out[name] = F.cross_entropy(logits[name].flatten(0, -2).float(), target.flatten())
+    return out

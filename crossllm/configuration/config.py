@@ -13,7 +13,7 @@ import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, ClassVar, Optional
 
 import yaml
 
@@ -108,6 +108,9 @@ class TaskConfig:
     # head then reads what a verb means, not which of CLANT's two spellings it is
     paraphrase_share: float = 0.0
     paraphrases: Optional[str] = None
+    # the labels a task happens to have (CLANT: the verb, the moved cube's position, the colour
+    # at each position) train auxiliary heads of the policy head; false: trajectories alone
+    auxiliary_labels: bool = True
 
     def probabilities(self) -> dict[str, float]:
         probs = dict(self.signals) if self.signals is not None else dict(SIGNAL_PRESETS[self.preset])
@@ -143,6 +146,10 @@ DEVICES = ("auto", "cpu", "cuda")
 
 @dataclass
 class TrainConfig:
+    RETIRED: ClassVar[dict[str, tuple[Any, str]]] = {
+        key: (value, "the chunk decoder's readout losses were replaced by the policy head's auxiliary labels "
+                     "(task.auxiliary_labels)") for key, value in
+        (("pointer_weight", 0.1), ("scene_weight", 0.1), ("verb_weight", 0.1), ("teacher_readout", False))}
     epochs: float = 1.0  # one epoch = one pass over the training samples (the paper's unit)
     max_steps: Optional[int] = None  # overrides epochs when set
     batch_size: int = 16
@@ -156,17 +163,6 @@ class TrainConfig:
     loss: str = "mixed"  # mixed | decoder | h_vector
     alpha: float = 1.0  # weight of the language loss
     beta: float = 1.0  # weight of the action loss
-    # weight of the chunk decoder's pointer cross-entropy (model.action.chunk_slots > 0): which
-    # scene position the commanded action manipulates
-    pointer_weight: float = 0.1
-    # ... of its scene reader's (model.action.chunk_colours > 0): the colour at each position
-    scene_weight: float = 0.1
-    # ... of its verb bottleneck's (model.action.chunk_verbs > 0): which motion the command names
-    verb_weight: float = 0.1
-    # the chunk decoder draws the demonstration's own cube and verb in training (teacher
-    # forcing), not its pointer's and verb head's guesses: early guesses are often wrong, and
-    # a chunk trained on them learns blends (the quickstart's 500 steps: docs/recipe.md)
-    teacher_readout: bool = False
     eval_every: float = 0.0  # in epochs; 0: only at the end
     probe_size: int = 16  # test samples of the action-pathway probe run at each eval (0: off; crossllm.evaluation.diagnostics)
     save_every: float = 0.0  # in epochs; 0: only at the end
@@ -192,8 +188,6 @@ class TrainConfig:
         _check(self.loss in ("mixed", "decoder", "h_vector"),
                f"train.loss must be mixed, decoder or h_vector, got {self.loss!r}")
         _check(self.alpha >= 0 and self.beta >= 0, "train.alpha and train.beta must be >= 0")
-        for key in ("pointer_weight", "scene_weight", "verb_weight"):
-            _check(getattr(self, key) >= 0, f"train.{key} must be >= 0, got {getattr(self, key)}")
         _check(self.keep_last >= 1, "train.keep_last must be >= 1")
         _check(self.mixed_precision in ("no", "bf16", "fp16"), "train.mixed_precision must be no, bf16 or fp16")
         _check(self.warmup_steps >= 0, f"train.warmup_steps must be >= 0, got {self.warmup_steps}")
@@ -219,6 +213,14 @@ class RunConfig:
         self.data.validate()
         self.task.validate()
         self.train.validate()
+        decoder, protocol = self.model.action.decoder, self.task.protocol
+        _check(not (decoder == "lstm" and protocol == "scene"),
+               "model.action.decoder: lstm reads the recorded vision of every step, which the scene protocol "
+               "(task.protocol: scene, one frame) does not give: set model.action.decoder: policy, or "
+               "task.protocol: recorded (the paper's protocol)")
+        _check(decoder == "lstm" or protocol == "recorded" or self.task.execute_text_share == 1.0,
+               f"task.execute_text_share = {self.task.execute_text_share}: with model.action.decoder: policy and "
+               f"task.protocol: scene, execute trains no text at all (remove the setting)")
         return self
 
 
@@ -244,20 +246,58 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
     return data
 
 
+# the recipe every shipped config builds on (``base: recipe``), and the CLI's default
+RECIPE = Path(__file__).resolve().parent / "recipe.yaml"
+SHIPPED_CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
+
+def config_path(name: str | Path) -> Path:
+    """A path, ``recipe``, or the name of a config shipped in configs/ (``quickstart``)."""
+    p = Path(name)
+    if p.is_file():
+        return p
+    if str(name) in ("recipe", "recipe.yaml"):
+        return RECIPE
+    shipped = SHIPPED_CONFIGS / (p.name if p.name.endswith(".yaml") else f"{p.name}.yaml")
+    if p.parent == Path(".") and shipped.is_file():
+        return shipped
+    raise ConfigError(f"config file {str(name)!r} does not exist (a path, 'recipe', or a name in configs/: "
+                      f"{', '.join(sorted(q.stem for q in SHIPPED_CONFIGS.glob('*.yaml')))})")
+
+
+def read_config_file(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """The mapping of a YAML run config, with the config its ``base:`` key names merged under it
+    (section by section: the file's keys win)."""
+    p = config_path(path).resolve()
+    if p in _seen:
+        raise ConfigError(f"config file {str(p)!r}: its base: keys form a circle")
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
+    except (yaml.YAMLError, UnicodeDecodeError) as e:
+        raise ConfigError(f"config file {str(p)!r} is not valid YAML: {e}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {str(p)!r}: expected a mapping of sections "
+                          f"({', '.join(f.name for f in dataclasses.fields(RunConfig))}), got {type(data).__name__}")
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ConfigError(f"config file {str(p)!r}: base must name a config (e.g. recipe), got {base!r}")
+    near = p.parent / base
+    return _merged(read_config_file(near if near.is_file() else base, _seen + (p,)), data)
+
+
+def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _merged(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> RunConfig:
-    """Load a YAML run config (or the defaults), apply overrides, validate."""
-    data: dict[str, Any] = {}
-    if path is not None:
-        p = Path(path)
-        if not p.is_file():
-            raise ConfigError(f"config file {str(p)!r} does not exist")
-        try:
-            data = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
-        except (yaml.YAMLError, UnicodeDecodeError) as e:
-            raise ConfigError(f"config file {str(p)!r} is not valid YAML: {e}") from None
-        if not isinstance(data, dict):
-            raise ConfigError(f"config file {str(p)!r}: expected a mapping of sections "
-                              f"({', '.join(f.name for f in dataclasses.fields(RunConfig))}), got {type(data).__name__}")
+    """Load a YAML run config (a path, ``recipe`` or a shipped name; None: the dataclass
+    defaults), apply overrides, validate."""
+    data: dict[str, Any] = {} if path is None else read_config_file(path)
     data = apply_overrides(data, overrides or [])
     cfg = from_dict(RunConfig, data).validate()
     # one run config may serve several methods (--set model.method=... picks one): another

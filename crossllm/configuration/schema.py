@@ -12,7 +12,7 @@ import math
 import types
 import typing
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any, ClassVar, Optional
 
 from ..errors import ConfigError
 from .method_registry import METHODS, method_names, specs
@@ -26,90 +26,62 @@ def check(ok: bool, message: str) -> None:
         raise ConfigError(message)
 
 
-ACTION_DECODERS = ("lstm", "chunk")
-COMMAND_POOLS = ("last", "mean", "attention")  # crossllm/action/command_pool.py
-CHUNK_CHOICES = ("soft", "argmax")  # crossllm/action/chunk.py
-CHUNK_OUTPUTS = ("tanh", "linear")  # crossllm/action/chunk.py
+ACTION_DECODERS = ("policy", "lstm")
+DEFAULT_COMMAND_LAYER = 2  # the block after which the policy head reads the command (docs/recipe.md)
+DEFAULT_POLICY_WIDTH = 128
+DEFAULT_LSTM_LAYERS = 2
+
+
+_CHUNK = ("the chunk decoder was replaced by the policy head (model.action.decoder: policy), which "
+          "needs no such setting; a checkpoint trained with it must be retrained")
 
 
 @dataclass
 class ActionConfig:
-    """PTAE's LSTM action encoder/decoder; NICO: 30 visual + 10 joint values per step."""
+    """The action side: the LSTM action encoder and the action decoder. NICO: 30 visual + 10
+    joint values per step."""
 
-    vision_dim: int = 30
-    joint_dim: int = 10
-    hidden: int = 256
-    encoder_layers: int = 2
-    decoder_layers: int = 2
-    max_steps: int = 85
-    rest_pose: list[float] = field(default_factory=lambda: list(NICO_REST_POSE))
+    vision_dim: int = 30  # visual features per step
+    joint_dim: int = 10  # joint angles per step
+    hidden: int = 256  # the LSTM action encoder's (and the LSTM decoder's) width
+    encoder_layers: int = 2  # LSTM layers of the action encoder
+    max_steps: int = 85  # the longest action input
+    rest_pose: list[float] = field(default_factory=lambda: list(NICO_REST_POSE))  # degrees
     rest_steps: int = 50  # length of the "at rest" action input used when no action is given
-    # the scene protocol's trajectory length, first frame included (after the motion the arm
-    # holds its final pose); None: the training data's longest action, set when training starts
-    # (85 for CLANT), else max_steps
+    # the trajectory length the policy head draws, first frame included; None: the training
+    # data's longest action, set when training starts (85 for CLANT), else max_steps
     horizon: Optional[int] = None
-    # "lstm": PTAE's step-wise decoder, each step reading that step's vision (the recorded
-    # protocol); "chunk": the whole horizon at once from the command and the first frame
-    # (crossllm/action/chunk.py; the scene protocol's, docs/recipe.md)
-    decoder: str = "lstm"
-    chunk_hidden: int = 512
-    # what of the CMT the action decoder reads, mean-pooled over the prompt: its "output" x, or
-    # (with cmt.null_baseline) the "change" x(action) − x(no action), which drops the part every
-    # prompt of a signal shares (docs/recipe.md)
-    chunk_context: str = "output"
-    # which frozen states of the command the chunk decoder reads: the prompt's "last" token's,
-    # the "mean" over its tokens (a rephrased command ends in other words: "push the red
-    # cube" ends in "cube", whose state need not say red), or a learned "attention" over them
-    # (crossllm/action/command_pool.py; docs/recipe.md)
-    command_pool: str = "last"
-    # which block's frozen states that pool reads: None, the split's (the states the CMT reads);
-    # a block number, the frozen LLM's states after that block, computed once per distinct
-    # command and kept (the LLM is frozen). A lower block has mixed the words less: a linear
-    # probe names the verb of "shove red" and the other alternative verbs for 97.5 % of test
-    # commands after block 2 of SmolLM2, 86.7 % after block 15 (benchmarks/command_probe.py)
-    command_layer: Optional[int] = None
-    # how many things of the scene a command can name (CLANT: 3 cube positions); > 0: the chunk
-    # decoder points at one of them, supervised by the position the demonstration manipulated
-    # (train.pointer_weight), and reads the scene through that pointer only (docs/recipe.md)
-    chunk_slots: int = 0
-    # > 0 (with chunk_slots): the pointer matches the command to the colour read at each slot,
-    # one of this many colours (CLANT: 6), supervised by the cube arrangement
-    # (train.scene_weight); the colour is read, not bound to a position (docs/recipe.md)
-    chunk_colours: int = 0
-    # > 0: the chunk reads the command only as one of this many motions (CLANT: 4 verbs),
-    # supervised by the verb (train.verb_weight), so that it cannot bind colours to motions
-    chunk_verbs: int = 0
-    # the action encoder reads the joints only, and the CMT one more token: the colour the
-    # chunk decoder's reader sees where the observed joints went (crossllm/action/scene_token.py);
-    # describe then names colours at positions training never showed them (docs/recipe.md)
-    scene_token: bool = False
-    # with scene_token: where the chunk decoder can see an observed motion (describe, repeat
-    # action), its pointer and verb also read where the joints went and what they did (the scene
-    # token's head), not the CMT's pooled output alone, which learns that slowly (docs/recipe.md)
-    observed_readout: bool = False
-    # what the chunk reads of its pointer and verb head at inference: their "soft"max weights, or
-    # one "argmax" choice each. A less sure head (a rephrased command) then draws the motion it
-    # chose, not a blend of two motions, which misses the cube (docs/recipe.md)
-    chunk_choice: str = "soft"
-    # how the chunk's joints are formed from the first joints and its output: "tanh" of their
-    # sum (PTAE's bound), or "linear", their sum, clipped to the data's range at inference only.
-    # A tanh whose sum grew large early in training saturates, its gradient vanishes, and that
-    # joint of that motion stays at the bound: one of the 12 CLANT motions off the path (docs/recipe.md)
-    chunk_output: str = "tanh"
-    # true: the chunk decoder reads the CMT's pooled output only where the action input is an
-    # observed motion (describe, repeat action), not one frame (the scene protocol's execute).
-    # From one frame the CMT's output shows no motion; what varies in it is the phrasing, and
-    # added to the command's frozen state it cost the pointer the colour of "Would you please
-    # push red" (its success 68.3 -> 93.3 % without it, seed 2; docs/recipe.md, "Reading the command")
-    observed_context_only: bool = False
+    # "policy": the whole trajectory from the command's frozen states and the first frame
+    # (crossllm/action/policy_head.py); "lstm": PTAE's step-wise decoder reading the recorded
+    # vision of each step (task.protocol: recorded only)
+    decoder: str = "policy"
+    policy_width: Optional[int] = None  # policy only: the head's width (None: 128)
+    command_layer: Optional[int] = None  # policy only: the frozen block whose states it reads (None: 2)
+    decoder_layers: Optional[int] = None  # lstm only: LSTM layers of the decoder (None: 2)
+
+    # keys of earlier versions: dropped where they hold the value that is now behaviour,
+    # refused (with the reason) where they asked for something that no longer exists
+    RETIRED: ClassVar[dict[str, tuple[Any, str]]] = {
+        "chunk_hidden": (512, _CHUNK), "chunk_context": ("output", _CHUNK), "command_pool": ("last", _CHUNK),
+        "chunk_slots": (0, _CHUNK), "chunk_colours": (0, _CHUNK), "chunk_verbs": (0, _CHUNK),
+        "scene_token": (False, _CHUNK), "observed_readout": (False, _CHUNK), "chunk_choice": ("soft", _CHUNK),
+        "chunk_output": ("tanh", _CHUNK), "observed_context_only": (False, _CHUNK)}
 
     def output_horizon(self) -> int:
         return self.max_steps if self.horizon is None else self.horizon
 
+    def policy_command_layer(self) -> int:
+        return DEFAULT_COMMAND_LAYER if self.command_layer is None else self.command_layer
+
+    def policy_head_width(self) -> int:
+        return DEFAULT_POLICY_WIDTH if self.policy_width is None else self.policy_width
+
+    def lstm_decoder_layers(self) -> int:
+        return DEFAULT_LSTM_LAYERS if self.decoder_layers is None else self.decoder_layers
+
     def validate(self) -> None:
         check(self.vision_dim >= 0 and self.joint_dim >= 1, "action.vision_dim >= 0 and action.joint_dim >= 1")
-        check(self.hidden >= 1 and self.encoder_layers >= 1 and self.decoder_layers >= 1,
-               "action.hidden, action.encoder_layers and action.decoder_layers must be >= 1")
+        check(self.hidden >= 1 and self.encoder_layers >= 1, "action.hidden and action.encoder_layers must be >= 1")
         check(len(self.rest_pose) == self.joint_dim,
                f"action.rest_pose has {len(self.rest_pose)} values, action.joint_dim is {self.joint_dim}")
         check(2 <= self.rest_steps <= self.max_steps, "action.rest_steps must be in [2, action.max_steps]")
@@ -117,32 +89,15 @@ class ActionConfig:
               f"action.horizon must be null or in [2, action.max_steps={self.max_steps}], got {self.horizon!r}")
         check(self.decoder in ACTION_DECODERS,
               f"action.decoder must be one of {', '.join(ACTION_DECODERS)}, got {self.decoder!r}")
-        check(self.chunk_hidden >= 1, f"action.chunk_hidden must be >= 1, got {self.chunk_hidden}")
-        for key in ("chunk_slots", "chunk_colours", "chunk_verbs"):
-            value = getattr(self, key)
-            check(isinstance(value, int) and not isinstance(value, bool) and value >= 0,
-                  f"action.{key} must be an integer >= 0, got {value!r}")
-        check(not self.chunk_colours or self.chunk_slots,
-              f"action.chunk_colours = {self.chunk_colours} needs action.chunk_slots > 0 (the slots it reads)")
-        check(not self.scene_token or (self.decoder == "chunk" and self.chunk_colours),
-              "action.scene_token needs action.decoder: chunk with action.chunk_slots and action.chunk_colours > 0 "
-              "(the token reads the chunk decoder's scene reader)")
-        check(not self.observed_readout or self.scene_token,
-              "action.observed_readout needs action.scene_token: true (its head reads the observed motion)")
-        check(self.command_pool in COMMAND_POOLS,
-              f"action.command_pool must be one of {', '.join(COMMAND_POOLS)}, got {self.command_pool!r}")
-        check(self.command_layer is None or (isinstance(self.command_layer, int)
-                                             and not isinstance(self.command_layer, bool) and self.command_layer >= 1),
-              f"action.command_layer must be null or a block number >= 1, got {self.command_layer!r}")
-        check(self.command_layer is None or (self.decoder == "chunk" and self.command_pool in ("mean", "last")),
-              "action.command_layer needs action.decoder: chunk and action.command_pool: mean or last "
-              f"(got decoder {self.decoder!r}, command_pool {self.command_pool!r})")
-        check(self.chunk_choice in CHUNK_CHOICES,
-              f"action.chunk_choice must be one of {', '.join(CHUNK_CHOICES)}, got {self.chunk_choice!r}")
-        check(self.chunk_output in CHUNK_OUTPUTS,
-              f"action.chunk_output must be one of {', '.join(CHUNK_OUTPUTS)}, got {self.chunk_output!r}")
-        check(self.chunk_context in ("output", "change"),
-              f"action.chunk_context must be output or change, got {self.chunk_context!r}")
+        own = {"policy": ("policy_width", "command_layer"), "lstm": ("decoder_layers",)}
+        for decoder, keys in own.items():
+            for key in keys:
+                value = getattr(self, key)
+                check(value is None or decoder == self.decoder,
+                      f"action.{key} is a setting of action.decoder: {decoder}, not of the decoder in use "
+                      f"({self.decoder}); remove it or set action.decoder: {decoder}")
+                check(value is None or (isinstance(value, int) and not isinstance(value, bool) and value >= 1),
+                      f"action.{key} must be null or an integer >= 1, got {value!r}")
 
 
 @dataclass
@@ -251,6 +206,11 @@ def from_dict(cls: type, data: dict[str, Any], where: str = "") -> Any:
         cls, data = cls.resolve(data, where)
     # keys that older versions wrote and that no longer do anything (still in old checkpoints)
     data = {k: v for k, v in data.items() if k not in getattr(cls, "RETIRED_KEYS", ())}
+    for key, (kept, reason) in getattr(cls, "RETIRED", {}).items():
+        if key in data:
+            if data[key] != kept:
+                raise ConfigError(f"{where + '.' if where else ''}{key} = {data[key]!r} was removed: {reason}")
+            del data[key]
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields), key=str)  # YAML keys may be numbers: sort as text

@@ -102,15 +102,7 @@ def render_report(metrics: dict, files: list[str], examples: dict[tuple[str, str
     for split in ev["splits"]:
         out += [f"## Signals ({split})", ""]
         rows = [_signal_row(s, metrics[s][split]) for s in ev["signals"]]
-        if split in (metrics.get("execute_recorded") or {}):  # the paper's inputs, beside the scene's
-            rows.append(_signal_row("execute, recorded protocol", metrics["execute_recorded"][split]))
         out += _table(header, rows) + [""]
-        if len(rows) > len(ev["signals"]):
-            out += ["Execute reads the command and the first frame only (the scene protocol, "
-                    "`crossllm/action/scene.py`). *Execute, recorded protocol*: the same model given PTAE's "
-                    "inputs, the first frame repeated for the recording's length and the recorded "
-                    "vision at every decoder step; those carry the answer (the length narrows the "
-                    "action, the vision shows the motion).", ""]
         out += ["Action sensitivity (describe, repeat action): share of outputs that change when the action "
                 "input is swapped with a partner sample's; distinct outputs: different texts over the split. "
                 "Command following (execute): share of trajectories that follow a swapped command; trajectory "

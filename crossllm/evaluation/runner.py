@@ -7,7 +7,6 @@ and the plots. The schema is documented in docs/evaluation.md.
 """
 from __future__ import annotations
 
-import dataclasses
 
 import time
 import warnings
@@ -95,8 +94,6 @@ class Evaluator:
                 sens = self._sensitivity(model, run, split)
                 if sens is not None:
                     scores[signal][split]["sensitivity"] = sens
-        if "execute" in self.signals and self.cfg.task.protocol == "scene":
-            scores["execute_recorded"] = self._execute_recorded(model)
         scores["translate_retention"] = self._retention(model, result.runs) if "translate" in self.signals else None
         scores["unseen_words"] = None
         if self.vocabulary is not None:
@@ -112,20 +109,6 @@ class Evaluator:
                                            execute_run=result.runs.get(("execute", split)))
                 for split in self.splits}
         return result
-
-    def _execute_recorded(self, model) -> dict:
-        """Execute once more under the recorded protocol (PTAE's and the paper's inputs: the
-        first frame repeated for the recording's length, the recorded vision to the decoder),
-        for report.md's side-by-side row. Those inputs carry the answer (issue 39): the figure
-        says what the paper's protocol measures, not what a robot could do."""
-        cfg = dataclasses.replace(self.cfg, task=dataclasses.replace(self.cfg.task, protocol="recorded"))
-        task = TASKS.get(cfg.task.name)(cfg, self.dataset, model)
-        out = {}
-        for split in self.splits:
-            run = run_signal(model, task, "execute", split, self.indices[split], self.batch_size,
-                             token_cap=self.token_cap, progress=self.progress)
-            out[split] = score_signal(run, task, self.ranges[split], self.judge)
-        return out
 
     def _sensitivity(self, model, run: SignalRun, split: str) -> dict | None:
         """Action sensitivity of describe / repeat action (text) and execute (trajectory),

@@ -107,6 +107,7 @@ def run_signal(model, task, signal: str, split: str, indices: list[int], batch_s
     """
     run = SignalRun(signal, split, list(indices))
     n = len(run.indices)
+    language = language and signal not in task.trajectory_only_signals()  # no text to score
     full = task_batch(task, signal, split, run.indices)
     prompts = list(full.prompts)
     if prompt_fn is not None:

@@ -48,9 +48,6 @@ class ActionMemory:
     # the memory of the "no action" input (rest pose, no vision) of the same lengths: with it
     # the CMT writes W·(x(action) − x(no action)) (cmt.null_baseline)
     baseline: "ActionMemory | None" = None
-    # (B, slots [+ verbs]) where the observed action went and (observed_readout) which verb it did
-    # (model.action.scene_token)
-    moved: Tensor | None = None
 
     def expand(self, batch: int) -> "ActionMemory":
         """Repeat each sample for beams / sampled continuations (HF expands the batch in place)."""
@@ -67,8 +64,7 @@ class ActionMemory:
             index = torch.arange(b, device=self.mask.device).repeat_interleave(batch // b)
         pick = lambda t: t.index_select(0, index)  # noqa: E731
         return ActionMemory([pick(k) for k in self.keys], [pick(v) for v in self.values], pick(self.mask),
-                            None if self.baseline is None else self.baseline.select(index),
-                            None if self.moved is None else pick(self.moved))
+                            None if self.baseline is None else self.baseline.select(index))
 
 
 class CrossAttentionLayer(nn.Module):

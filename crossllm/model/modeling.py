@@ -16,11 +16,12 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from ..action.lstm import ActionBatch
-from ..action.chunk import ChunkReadout
+from ..action.lstm import ActionBatch, ActionDecoder
+from ..action.policy_head import PolicyHead
 from ..action.io import Normalizers, make_action_batch
 from ..adapters import adapter_for
 from ..adapters.budgets import take_budgets
+from ..errors import ConfigError
 from . import factory
 from ..training.checkpoint import save_checkpoint
 from .loading import ResolvedLLM
@@ -28,6 +29,7 @@ from .lower_memo import LowerMemo
 from ..configuration.method_registry import spec_of_model
 from ..action.scene import execute_prompt, observation_batch
 from ..configuration.schema import ModelConfig
+from .command_states import CommandStates
 from .text import TextBatch, encode
 
 
@@ -40,13 +42,13 @@ LOWER_CHUNK_TOKENS = 512
 
 @dataclass
 class CrossOutput:
-    lower: Tensor  # frozen hidden states at the split
-    hidden: Tensor  # after the CMT (what the upper stack reads)
-    pooled: Tensor  # mean CMT output over the prompt: the action decoder's context
+    lower: Tensor | None  # frozen hidden states at the split (None: the split was not run)
+    hidden: Tensor | None  # after the CMT (what the upper stack reads)
+    pooled: Tensor | None  # mean CMT output over the prompt: the action decoder's context
     joints: Tensor | None  # (B, T-1, J) predicted joints at steps 1..T-1
     logits: Tensor | None  # (B, L, V); with ``logits="labelled"``: (N, V), one row per label
     logit_labels: Tensor | None = None  # (N,) the labels of those rows
-    readout: ChunkReadout | None = None  # the chunk decoder's pointer, scene and verb logits
+    auxiliary: dict[str, Tensor] | None = None  # the policy head's auxiliary logits, by label name
 
 
 class CrossModel(nn.Module):
@@ -214,11 +216,73 @@ class CrossModel(nn.Module):
             self._lower_memo = None
 
     def forward(self, text: TextBatch, action: ActionBatch, lower: Tensor | None = None,
-                logits: bool | str = True, joints: bool = True, teacher=None) -> "CrossOutput":
+                logits: bool | str = True, joints: bool = True, hidden: bool = True) -> "CrossOutput":
         """``logits``: True for all positions, False for none, ``"labelled"`` for the rows that
-        predict a label only (a method may return all of them instead). ``teacher``: the
-        (slot, verb) targets a chunk decoder reads in training (``train.teacher_readout``)."""
+        predict a label only (a method may return all of them instead). ``hidden=False``: only
+        the joints are wanted; where :meth:`command_only` holds, nothing at or above the split
+        runs (:meth:`policy_output`)."""
         raise NotImplementedError
+
+    # ------------------------------------------------------------------ the action decoder
+    def _build_action_decoder(self, context_size: int) -> None:
+        """``model.action.decoder``: the policy head (crossllm/action/policy_head.py), reading the
+        command's frozen states after block ``command_layer`` and the first frame, plus the
+        method's pooled ``context_size`` output where the input is an observed motion; or PTAE's
+        step-wise LSTM, reading the context and each step's recorded vision."""
+        a = self.config.action
+        if a.decoder == "lstm":
+            self.action_decoder = ActionDecoder(context_size, a.vision_dim, a.joint_dim, a.hidden,
+                                                a.lstm_decoder_layers())
+            return
+        layer = a.policy_command_layer()
+        if not 1 <= layer <= self.adapter.num_blocks:
+            raise ConfigError(f"model.action.command_layer={layer} is out of range for {self.config.llm!r}: "
+                              f"its frozen stack has blocks 1..{self.adapter.num_blocks}")
+        self.action_decoder = PolicyHead(self.adapter.hidden_size, a.vision_dim, a.joint_dim, a.output_horizon(),
+                                         a.policy_head_width(), context_size=context_size)
+        self._command_states = CommandStates(lambda ids, mask: self._frozen_states(ids, mask, layer))
+
+    @torch.no_grad()
+    def _frozen_states(self, input_ids: Tensor, attention_mask: Tensor, layer: int) -> Tensor:
+        with self.adapter_disabled():
+            return self.adapter.states_at(input_ids, attention_mask, layer)
+
+    def command_only(self, action: ActionBatch) -> bool:
+        """True where the joints need nothing at or above the split: the policy head on inputs of
+        one frame (execute from the scene), where no observed motion is there to read."""
+        return self.config.action.decoder == "policy" and not bool((action.lengths > 1).any())
+
+    def decode_joints(self, text: TextBatch, action: ActionBatch,
+                      pooled: Tensor | None) -> tuple[Tensor, dict[str, Tensor] | None]:
+        """(B, T-1, J) joints and the policy head's auxiliary logits (None for the LSTM)."""
+        if self.config.action.decoder == "lstm":
+            return self.action_decoder(pooled, action.first_joints, action.decoder_vision, action.output_steps,
+                                       action.out_lengths - 1), None
+        command, mask = self._command_states(text.input_ids, text.prompt_mask)
+        observed = (action.lengths > 1).to(command.device)
+        return self.action_decoder(command, mask, action.first_joints, action.decoder_vision[:, 0],
+                                   action.output_steps, context=pooled if bool(observed.any()) else None,
+                                   context_mask=observed, return_auxiliary=True)
+
+    def policy_output(self, text: TextBatch, action: ActionBatch) -> "CrossOutput":
+        """The joints of the policy head alone (:meth:`command_only` inputs)."""
+        joints, aux = self.decode_joints(text, action, None)
+        return CrossOutput(None, None, None, joints, None, None, aux)
+
+    @torch.no_grad()
+    def fit_command_statistics(self, prompts: Sequence[str]) -> None:
+        """Standardise the policy head's command input on these (training) prompts."""
+        if self.config.action.decoder != "policy" or not prompts:
+            return
+        text = self.tokenize(list(prompts))
+        states, mask = self._command_states(text.input_ids, text.prompt_mask)
+        self.action_decoder.fit_command_statistics(states, mask)
+
+    def prepare_state(self, state: dict[str, Tensor]) -> None:
+        """Before a saved state loads: build the parts it holds that the data made (the policy
+        head's auxiliary heads, sized by the task's labels)."""
+        if isinstance(getattr(self, "action_decoder", None), PolicyHead):
+            self.action_decoder.add_auxiliary_from_state(state, "action_decoder.")
 
     # ------------------------------------------------------------------ actions
     def rest_action(self, batch: int, steps: int | None = None, lengths: Tensor | None = None) -> ActionBatch:
@@ -263,8 +327,8 @@ class CrossModel(nn.Module):
         prompts = list(prompts)
         action = self.rest_action(len(prompts)) if actions is None else self.action_batch(actions)
         text = self.tokenize(prompts)
-        out = self.forward(text, action, lower=self.lower_of_distinct(text.input_ids, text.attention_mask),
-                           logits=False)
+        lower = None if self.command_only(action) else self.lower_of_distinct(text.input_ids, text.attention_mask)
+        out = self.forward(text, action, lower=lower, logits=False, hidden=False)
         self.train(was_training)
         traj = torch.cat([action.first_joints[:, None], out.joints], dim=1).float().cpu().numpy()
         result = []

@@ -17,11 +17,16 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from ..action.lstm import ActionBatch
+from ..action.policy_head import auxiliary_loss
 from ..configuration.registry import Registry
 from ..model.text import IGNORE
 
 TASKS: Registry[type["Task"]] = Registry(
     "task", "To add one, subclass crossllm.tasks.Task and decorate it with @register_task('<name>').")
+
+
+# the weight of each auxiliary label's cross-entropy beside the joint MSE (docs/recipe.md)
+AUXILIARY_WEIGHT = 0.1
 
 
 def register_task(name: str):
@@ -30,28 +35,6 @@ def register_task(name: str):
         return TASKS.register(name)(cls)
 
     return deco
-
-
-# the chunk decoder's readout parts: what supervises each, and the config key that sizes it
-_READOUT = {"pointer": ("pointer_target", "chunk_slots", "a sample manipulates scene position"),
-            "scene": ("scene_target", "chunk_colours", "a scene shows colour"),
-            "verb": ("verb_target", "chunk_verbs", "a command names motion"),
-            "moved": ("moved_target", "chunk_slots", "an observed action moves scene position")}
-
-
-def readout_losses(readout, batch: "SignalBatch") -> list[tuple[str, Tensor]]:
-    """Cross-entropy of each part of the chunk decoder's readout that the batch supervises."""
-    out = []
-    for name, (field_name, key, what) in _READOUT.items():
-        logits, target = getattr(readout, name, None), getattr(batch, field_name, None)
-        if logits is None or target is None:
-            continue
-        target = target.to(logits.device)
-        if int(target.max()) >= logits.shape[-1]:
-            raise ValueError(f"{what} {int(target.max())} (counting from 0), but model.action.{key} is "
-                             f"{logits.shape[-1]}: raise it to the data set's count")
-        out.append((name, F.cross_entropy(logits.flatten(0, -2).float(), target.flatten())))
-    return out
 
 
 @dataclass
@@ -67,10 +50,9 @@ class SignalBatch:
     indices: list[int] = field(default_factory=list)
     references: list[str] | None = None  # e.g. reference translations, for evaluation only
     hidden_targets: list[str] | None = None  # "mse_text": texts whose frozen states are the target
-    pointer_target: Tensor | None = None  # (B,) the scene position the action manipulates
-    scene_target: Tensor | None = None  # (B, slots) the colour index at each scene position
-    verb_target: Tensor | None = None  # (B,) which motion the command names
-    moved_target: Tensor | None = None  # (B,) the position the observed (input) action moved
+    # labels the task has for the auxiliary heads of the policy head, {name: (B, *shape) class
+    # indices} (Task.auxiliary_labels names them; task.auxiliary_labels: false, none)
+    labels: dict[str, Tensor] | None = None
 
     @property
     def action_mask(self) -> Tensor:
@@ -95,6 +77,16 @@ class Task(ABC):
 
     def samples(self, split: str) -> list:
         return self.dataset.split(split)
+
+    def trajectory_only_signals(self) -> tuple[str, ...]:
+        """Signals whose only output is the trajectory under this run's config: trained and
+        evaluated without text (and without running the split where the inputs allow)."""
+        return ()
+
+    def auxiliary_labels(self) -> dict[str, tuple[tuple[int, ...], int]]:
+        """``{name: (shape, classes)}`` of the labels :meth:`batch` gives (``SignalBatch.labels``)
+        for the policy head's auxiliary losses; none by default. Inference never reads them."""
+        return {}
 
     @abstractmethod
     def batch(self, signal: str, split: str, indices: list[int], rng: torch.Generator | None,
@@ -121,14 +113,12 @@ class Task(ABC):
         ``forward`` the (possibly DDP-wrapped) model call."""
         model, tc = self.model, self.cfg.train
         text = model.tokenize(batch.prompts, batch.targets, max_len=self.cfg.data.max_language_tokens)
-        lower = lower_fn(text) if lower_fn is not None else None
+        split_unused = batch.language_loss == "none" and model.command_only(batch.action)
+        lower = lower_fn(text) if lower_fn is not None and not split_unused else None
         forward = forward or model
         want = "labelled" if batch.language_loss == "ce" else False
-        extra = {}
-        if tc.teacher_readout and (batch.pointer_target is not None or batch.verb_target is not None):
-            extra["teacher"] = tuple(None if t is None else t.to(model.device)
-                                     for t in (batch.pointer_target, batch.verb_target))
-        out = forward(text, batch.action.to(model.device), lower=lower, logits=want, **extra)
+        out = forward(text, batch.action.to(model.device), lower=lower, logits=want,
+                      hidden=batch.language_loss != "none")
         if batch.language_loss == "ce":
             l_lang = language_ce(out.logits, text.labels, model.is_encoder_decoder, out.logit_labels)
         elif batch.language_loss == "mse":
@@ -138,19 +128,13 @@ class Task(ABC):
         elif batch.language_loss == "mse_text":
             l_lang = self._hidden_text_mse(out.hidden, text.attention_mask, batch.hidden_targets, lower_fn)
         else:
-            l_lang = out.hidden.new_zeros(())
+            l_lang = out.joints.new_zeros(())
         l_act = masked_mse(out.joints, batch.action_target.to(out.joints.device), batch.action_mask.to(out.joints.device))
         total = tc.alpha * l_lang + tc.beta * l_act
         logs = {"language": float(l_lang.detach()), "action": float(l_act.detach())}
-        supervised = set()
-        for name, l_part in readout_losses(out.readout, batch):
-            total = total + getattr(tc, f"{'pointer' if name == 'moved' else name}_weight") * l_part
+        for name, l_part in auxiliary_loss(out.auxiliary or {}, batch.labels or {}).items():
+            total = total + AUXILIARY_WEIGHT * l_part
             logs[name] = float(l_part.detach())
-            supervised.add(name)
-        for name in set(_READOUT) - supervised:  # DDP waits for a gradient of every output it can
-            part = getattr(out.readout, name, None)  # reach; a step that supervises no part sends zeros
-            if part is not None and part.requires_grad:
-                total = total + 0.0 * part.float().sum()
         return total, {"loss": float(total.detach()), **logs}
 
     def _hidden_text_mse(self, hidden: Tensor, mask: Tensor, texts: list[str], lower_fn) -> Tensor:

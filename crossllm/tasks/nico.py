@@ -29,6 +29,12 @@ class NicoTask(Task):
     text_sensitivity_signals = ("describe", "repeat_action")
     command_sensitivity_signals = ("execute",)
 
+    def trajectory_only_signals(self) -> tuple[str, ...]:
+        """Execute from the scene with the policy head trains and is judged on its trajectory
+        alone: neither the CMT nor the upper stack runs for it, so it has no text."""
+        scene_policy = self.model.config.action.decoder == "policy" and self.cfg.task.protocol == "scene"
+        return ("execute",) if scene_policy else ()
+
     def description(self, sample, rng: torch.Generator | None, variant: int | None = None) -> str:
         if variant is None:
             variant = int(torch.randint(len(sample.descriptions), (1,), generator=rng)) if rng is not None else 0
@@ -52,21 +58,26 @@ class NicoTask(Task):
               variant: int | None = None) -> SignalBatch:
         batch = self._batch(signal, split, indices, rng, variant)
         whole = ("execute", "repeat_action") + (("describe",) if self.cfg.task.describe_action == "trajectory" else ())
-        if signal in whole:  # the decoder draws the demonstration: which cube it moved, how
+        if self.cfg.task.auxiliary_labels and signal in whole:  # what the drawn demonstration did, and where
             samples = [self.samples(split)[i] for i in indices]
-            batch.pointer_target = torch.tensor([s.position_index for s in samples])
-            batch.verb_target = torch.tensor([self._vocabulary()[1].index(s.verb) for s in samples])
-        if signal in ("describe", "repeat_action"):  # the action it observes moved this cube
-            batch.moved_target = torch.tensor([self.samples(split)[i].position_index for i in indices])
-        if signal in whole + ("describe",):  # the scene: the colour at each position
-            palette = self._vocabulary()[0]
-            batch.scene_target = torch.tensor([[palette.index(c) for c in self.samples(split)[i].arrangement]
-                                               for i in indices])
+            palette, verbs = self._vocabulary()
+            batch.labels = {"verb": torch.tensor([verbs.index(s.verb) for s in samples]),
+                            "moved": torch.tensor([s.position_index for s in samples]),
+                            "arrangement": torch.tensor([[palette.index(c) for c in s.arrangement] for s in samples])}
         return batch
 
+    def auxiliary_labels(self) -> dict[str, tuple[tuple[int, ...], int]]:
+        """CLANT's symbolic labels, sized by the data set: the verb, the position of the moved
+        cube, the colour at each position. ``task.auxiliary_labels: false`` turns them off."""
+        if not self.cfg.task.auxiliary_labels:
+            return {}
+        palette, verbs = self._vocabulary()
+        every = [s for split in ("train", "test") for s in self.samples(split)]
+        slots = max(len(s.arrangement) for s in every)
+        return {"verb": ((), len(verbs)), "moved": ((), slots), "arrangement": ((slots,), len(palette))}
+
     def _vocabulary(self) -> tuple[list[str], list[str]]:
-        """The data set's colours and verbs, sorted: the indices the scene reader and the verb
-        bottleneck are trained on (inference never needs the names)."""
+        """The data set's colours and verbs, sorted: the class indices of the auxiliary labels."""
         if not hasattr(self, "_words"):
             every = [s for split in ("train", "test") for s in self.samples(split)]
             self._words = (sorted({c for s in every for c in s.arrangement}), sorted({s.verb for s in every}))
@@ -120,6 +131,8 @@ class NicoTask(Task):
             echo = self.model.adapter.echo_prompt
             return SignalBatch(signal, prompts, None, action, target, "mse_text", indices, targets,
                                [echo.format(text=t) for t in targets])
+        if signal in self.trajectory_only_signals():  # the policy head: no text, nothing at the split
+            return SignalBatch(signal, prompts, None, action, target, "none", indices, targets)
         share = self.cfg.task.execute_text_share
         if signal == "execute" and rng is not None and share < 1.0 and float(torch.rand((), generator=rng)) >= share:
             return SignalBatch(signal, prompts, None, action, target, "none", indices, targets)  # joints only

@@ -182,6 +182,7 @@ def load_trainable_state(model, path: str | os.PathLike) -> None:
     verify(path)
     model.load_extra_files(path)
     state = load_tensors(path / WEIGHTS_NAME)
+    model.prepare_state(state)
     expected = model.trainable_state_dict()
     missing, unexpected = sorted(set(expected) - set(state)), sorted(set(state) - set(expected))
     if missing or unexpected:  # checked first: a mismatched checkpoint changes nothing

@@ -63,7 +63,7 @@ def build(cfg: RunConfig, dataset=None, model=None):
                 source = "synthetic"
         dataset = load_dataset(source, split_scheme=cfg.data.split_scheme, seed=cfg.data.synthetic_seed)
     # the scene protocol's horizon: the longest training action (before the model is built:
-    # the chunk decoder's output size is the horizon), so checkpoints carry it
+    # the policy head has one query per step), so checkpoints carry it
     longest = min(max(len(s.joints) for s in dataset.split("train")), cfg.model.action.max_steps)
     if model is None:
         if cfg.model.action.horizon is None:
@@ -71,12 +71,14 @@ def build(cfg: RunConfig, dataset=None, model=None):
         norms = Normalizers.from_fitted(fit_normalizers(dataset, cfg.data.normalization, cfg.data.vision_scaling,
                                                           cfg.data.vision_gain), cfg.data.normalization)
         model = build_model(dataclasses.replace(cfg.model), normalizers=norms, seed=cfg.train.seed)
-    elif model.config.action.horizon is None:  # a model built outside: its chunk decoder's, if any
+    elif model.config.action.horizon is None:  # a model built outside: its policy head's, if any
         model.config.action.horizon = getattr(model.action_decoder, "horizon", longest)
     _fit_language_length(cfg, model)
     task = task_cls(cfg, dataset, model)
-    if hasattr(model, "fit_command_statistics"):  # the chunk decoder's command input, standardised
-        model.fit_command_statistics(command_prompts(task))
+    for name, (shape, classes) in task.auxiliary_labels().items():  # CLANT: verb, moved cube, arrangement
+        if hasattr(model.action_decoder, "add_auxiliary"):
+            model.action_decoder.add_auxiliary(name, shape, classes)
+    model.fit_command_statistics(command_prompts(task))  # the policy head's command input, standardised
     return dataset, model, task
 
 
@@ -140,10 +142,9 @@ class Trainer:
         self.out = Path(cfg.out).expanduser().resolve()  # reported in TrainResult.out and by the CLI
         # the model is built after the accelerator (which sets the device): ask its class
         unused = METHODS.get(cfg.model.method).model_cls.ddp_find_unused_parameters
-        # the chunk decoder's scene reader and the scene token's motion head learn from their own
-        # losses only, which a translate or an execute step does not have: no gradient there
-        action = cfg.model.action
-        unused = unused or bool(action.chunk_colours or action.chunk_verbs or action.scene_token)
+        # an execute step of the policy head runs nothing at the split (no gradient for the CMT),
+        # and its auxiliary heads learn from the steps whose task has labels only
+        unused = unused or cfg.model.action.decoder == "policy"
         ddp = DistributedDataParallelKwargs(find_unused_parameters=unused)
         # TensorBoard scalars go through accelerate's tracker, into <out>/tensorboard (_Logger).
         # tensorboard is optional: asked for without it, accelerate would warn on every run

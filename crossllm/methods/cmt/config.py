@@ -47,6 +47,3 @@ class CMTModelConfig(ModelConfig):
     def validate(self) -> None:
         super().validate()
         self.cmt.validate()
-        check(self.action.chunk_context != "change" or self.cmt.null_baseline,
-              "model.action.chunk_context=change needs model.cmt.null_baseline=true (the change is "
-              "x(action) − x(no action))")

@@ -2,7 +2,6 @@
 stacks, plus the LSTM action encoder/decoder (CrossT5). The LLM itself is untouched."""
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 from collections import OrderedDict
 from contextlib import contextmanager
@@ -12,13 +11,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from ...action.lstm import ActionBatch, ActionEncoder, build_action_decoder
-from ...action.chunk import ChunkReadout
-from ...action.command_pool import AttentionPool, CommandStates, pool_command
-from ...errors import ConfigError
+from ...action.lstm import ActionBatch, ActionEncoder
 from ...model.cmt import ActionMemory, CrossmodalTransformer
 from ...model.modeling import CrossModel, CrossOutput, generate_in_chunks
-from ...action.scene_token import SceneToken
 from ...model.text import IGNORE, TextBatch
 
 
@@ -89,52 +84,7 @@ class CMTModel(CrossModel):
         self.cmt = CrossmodalTransformer(self.adapter.hidden_size, self.action_encoder.output_size, c.width,
                                          c.layers, c.heads, c.ff, c.dropout, c.residual_init,
                                          self.adapter.query_norm if c.query_norm else None, c.activation)
-        # the chunk decoder also reads the frozen LLM's state of the command's last token:
-        # through the CMT alone the command barely moves its pooled output (docs/recipe.md)
-        self.action_decoder = build_action_decoder(self.cmt.width, a,
-                                                   self.adapter.hidden_size if a.decoder == "chunk" else 0)
-        if a.decoder == "chunk" and a.command_pool == "attention":  # which command tokens it reads
-            self.command_pool = AttentionPool(self.adapter.hidden_size)
-        if a.command_layer is not None:
-            if not 1 <= a.command_layer <= self.adapter.num_blocks:
-                raise ConfigError(f"model.action.command_layer={a.command_layer} is out of range for "
-                                  f"{self.config.llm!r}: its frozen stack has blocks 1..{self.adapter.num_blocks}")
-            self._command_states = CommandStates(
-                lambda ids, mask: self.adapter.states_at(ids, mask, a.command_layer), a.command_pool)
-        if a.scene_token:  # the colour of the moved cube as one more memory token (crossllm/action/scene_token.py)
-            self.scene_token = SceneToken(a.vision_dim, a.joint_dim, a.chunk_slots, a.chunk_colours,
-                                          self.action_encoder.output_size,
-                                          verbs=a.chunk_verbs if a.observed_readout else 0)
-
-    def _query_normed(self, states: Tensor) -> Tensor:
-        return states if self.cmt.query_norm is None else self.cmt.query_norm(states)
-
-    def command_state(self, low: Tensor, text: TextBatch) -> Tensor:
-        """(B, hidden): what the chunk decoder reads of the command, from the frozen states at
-        the split through the CMT's query norm (or at ``model.action.command_layer``), pooled
-        over the prompt by ``model.action.command_pool`` (crossllm/action/command_pool.py).
-        Decoder-only: the last token has read the whole prompt; encoder-decoder: the encoder's
-        state of the end."""
-        if hasattr(self, "_command_states"):
-            return self._command_states(text.input_ids, text.prompt_mask)
-        how, prompt_mask = self.config.action.command_pool, text.prompt_mask
-        if how == "attention":  # per token, then pooled: the pool's score reads normalised states
-            return pool_command(self._query_normed(low), prompt_mask, how, self.command_pool).float()
-        return self._query_normed(pool_command(low, prompt_mask, how)).float()
-
-    @torch.no_grad()
-    def fit_command_statistics(self, prompts: Sequence[str]) -> None:
-        """Standardise the chunk decoder's command input on these (training) prompts. With the
-        attention pool the tokens are standardised before pooling, and the decoder reads the
-        pooled vector as it is (statistics of the pool at its start would go stale)."""
-        if not hasattr(self.action_decoder, "fit_command_statistics") or not prompts:
-            return
-        text = self.tokenize(list(prompts))
-        low = None if hasattr(self, "_command_states") else self.lower(text.input_ids, text.attention_mask)
-        if hasattr(self, "command_pool"):
-            self.command_pool.fit(self._query_normed(low), text.prompt_mask)
-            return
-        self.action_decoder.fit_command_statistics(self.command_state(low, text))
+        self._build_action_decoder(self.cmt.width)
 
     def summary(self) -> str:
         return f"{super().summary()}, CMT width {self.cmt.width}"
@@ -173,15 +123,7 @@ class CMTModel(CrossModel):
         return memory
 
     def _encode(self, features: Tensor, lengths: Tensor, mask: Tensor) -> ActionMemory:
-        if not hasattr(self, "scene_token"):
-            return self.cmt.memory(self.action_encoder(features, lengths), mask)
-        states = self.action_encoder(self.scene_token.blind(features), lengths)
-        scene = self.action_decoder.read_scene(features[:, 0, :self.config.action.vision_dim])
-        token, moved = self.scene_token(features, lengths, scene)
-        memory = self.cmt.memory(torch.cat([states, token[:, None].to(states.dtype)], 1),
-                                 F.pad(mask.bool(), (0, 1), value=True))
-        memory.moved = moved
-        return memory
+        return self.cmt.memory(self.action_encoder(features, lengths), mask)
 
     def _action_memory(self, action: ActionBatch) -> ActionMemory:
         if not self.config.cmt.null_baseline:
@@ -199,39 +141,21 @@ class CMTModel(CrossModel):
         return memory
 
     def forward(self, text: TextBatch, action: ActionBatch, lower: Tensor | None = None,
-                logits: bool | str = True, joints: bool = True, teacher=None) -> CrossOutput:
+                logits: bool | str = True, joints: bool = True, hidden: bool = True) -> CrossOutput:
         """``logits``: True for all positions, False for none, ``"labelled"`` for the rows that
-        predict a label only (training's cross-entropy needs no more)."""
+        predict a label only (training's cross-entropy needs no more). ``hidden=False`` with
+        inputs of one frame and the policy head: the head alone runs (:meth:`policy_output`)."""
+        if joints and not hidden and not logits and self.command_only(action):
+            return self.policy_output(text, action)
         low = self.lower(text.input_ids, text.attention_mask) if lower is None else lower
         memory = self.action_memory(action)
-        change = joints and self.config.action.chunk_context == "change"
-        hidden, h = self.cmt(low, self.positions(text.attention_mask), memory, text.attention_mask, change=change)
+        # with a null baseline the action decoder reads what the action changes, x(a) − x(none):
+        # the part every prompt of a signal shares drops out (docs/recipe.md)
+        hidden, h = self.cmt(low, self.positions(text.attention_mask), memory, text.attention_mask,
+                             change=self.config.cmt.null_baseline)
         w = text.prompt_mask.unsqueeze(-1).to(h.dtype)
         pooled = (h * w).sum(1) / w.sum(1).clamp(min=1.0)
-        traj = readout = None
-        if joints:
-            extra = {"command": self.command_state(low, text)} \
-                if hasattr(self.action_decoder, "words") else {}
-            if hasattr(self.action_decoder, "slot_keys"):
-                extra["return_readout"] = True
-                if teacher is not None:  # (slot, verb) targets: train.teacher_readout
-                    extra["teacher"] = teacher
-                if self.config.action.observed_readout and memory.moved is not None:
-                    # an observed motion says which cube and which verb; one frame says neither
-                    seen = (action.lengths > 1).to(memory.moved.device, memory.moved.dtype)[:, None]
-                    slots = self.config.action.chunk_slots
-                    verbs = memory.moved[:, slots:] * seen
-                    extra["observed"] = (memory.moved[:, :slots] * seen, verbs if verbs.shape[-1] else None)
-            context = pooled
-            if self.config.action.observed_context_only:  # one frame: the command's frozen state only
-                context = pooled * (action.lengths > 1).to(pooled.device, pooled.dtype)[:, None]
-            traj = self.action_decoder(context, action.first_joints, action.decoder_vision, action.output_steps,
-                                       action.out_lengths - 1, **extra)
-            if "return_readout" in extra:
-                traj, readout = traj
-            if memory.moved is not None:
-                readout = dataclasses.replace(readout or ChunkReadout(None, None, None),
-                                              moved=memory.moved[:, :self.config.action.chunk_slots])
+        traj, aux = self.decode_joints(text, action, pooled) if joints else (None, None)
         out_logits = None
         if logits and self.is_encoder_decoder and text.labels is not None:
             # the decoder inputs HF would derive from the labels, without the loss HF would
@@ -240,14 +164,14 @@ class CMTModel(CrossModel):
             rows = text.labels != IGNORE if logits == "labelled" else None  # decoder position t predicts label t
             out_logits = self.adapter.upper_logits(hidden, text.attention_mask, decoder_input_ids=dec_ids, rows=rows)
             if rows is not None:
-                return CrossOutput(low, hidden, pooled, traj, out_logits, text.labels[rows], readout)
+                return CrossOutput(low, hidden, pooled, traj, out_logits, text.labels[rows], aux)
         elif logits == "labelled" and text.labels is not None:  # position t predicts token t+1
             rows = F.pad(text.labels[:, 1:] != IGNORE, (0, 1), value=False)
             out_logits = self.adapter.upper_logits(hidden, text.attention_mask, rows=rows)
-            return CrossOutput(low, hidden, pooled, traj, out_logits, text.labels[:, 1:][rows[:, :-1]], readout)
+            return CrossOutput(low, hidden, pooled, traj, out_logits, text.labels[:, 1:][rows[:, :-1]], aux)
         elif logits and not self.is_encoder_decoder:
             out_logits = self.adapter.upper_logits(hidden, text.attention_mask)
-        return CrossOutput(low, hidden, pooled, traj, out_logits, None, readout)
+        return CrossOutput(low, hidden, pooled, traj, out_logits, None, aux)
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()

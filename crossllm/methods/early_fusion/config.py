@@ -25,5 +25,3 @@ class EarlyFusionModelConfig(ModelConfig):
     def validate(self) -> None:
         super().validate()
         self.lora.validate()
-        check(not self.action.scene_token, "action.scene_token is a CMT memory token: method cmt only, "
-              f"not {self.method}")

@@ -20,7 +20,7 @@ from typing import Callable, Iterator, Sequence
 import torch
 from torch import Tensor, nn
 
-from ...action.lstm import ActionBatch, ActionEncoder, build_action_decoder
+from ...action.lstm import ActionBatch, ActionEncoder
 from ...adapters.budgets import hf_generate
 from ...model.modeling import CrossModel, CrossOutput, generate_in_chunks
 from ...model.text import TextBatch
@@ -75,7 +75,7 @@ class EarlyFusionModel(LoRAMixin, CrossModel):
                                   float(embedding.detach().float().std()))
         # raw LLM states (norm ~170 in SmolLM2) normalised, as the CMT's pooled output is
         self.pool_norm = nn.LayerNorm(h)
-        self.action_decoder = build_action_decoder(h, a)
+        self._build_action_decoder(h)
         self._attach_lora(self.matching_modules())  # the whole LLM
 
     # ------------------------------------------------------------------ pieces
@@ -133,7 +133,9 @@ class EarlyFusionModel(LoRAMixin, CrossModel):
         return hidden
 
     def forward(self, text: TextBatch, action: ActionBatch, lower: Tensor | None = None,
-                logits: bool = True, joints: bool = True, teacher=None) -> CrossOutput:
+                logits: bool = True, joints: bool = True, hidden: bool = True) -> CrossOutput:
+        if joints and not hidden and not logits and self.command_only(action):
+            return self.policy_output(text, action)
         low = self.lower(text.input_ids, text.attention_mask) if lower is None else lower
         embeds, mask, pool, text_at = self._fuse(text, self.soft_prompts(action))
         want_logits = logits and (text.labels is not None or not self.is_encoder_decoder)
@@ -144,16 +146,8 @@ class EarlyFusionModel(LoRAMixin, CrossModel):
         hidden = states.gather(1, text_at[..., None].expand(-1, -1, states.shape[-1]))
         w = pool.unsqueeze(-1).to(states.dtype)
         pooled = self.pool_norm((states * w).sum(1) / w.sum(1).clamp(min=1.0))
-        traj = readout = None
-        if joints:
-            extra = {"return_readout": True} if hasattr(self.action_decoder, "slot_keys") else {}
-            if extra and teacher is not None:  # (slot, verb) targets: train.teacher_readout
-                extra["teacher"] = teacher
-            traj = self.action_decoder(pooled, action.first_joints, action.decoder_vision,
-                                       action.output_steps, action.out_lengths - 1, **extra)
-            if extra:
-                traj, readout = traj
-        return CrossOutput(low, hidden, pooled, traj, out_logits, None, readout)
+        traj, aux = self.decode_joints(text, action, pooled) if joints else (None, None)
+        return CrossOutput(low, hidden, pooled, traj, out_logits, None, aux)
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
