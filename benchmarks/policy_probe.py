@@ -60,6 +60,7 @@ def main() -> None:
     ap.add_argument("--phrasing-share", type=float, default=0.5)
     ap.add_argument("--paraphrase-share", type=float, default=0.0)
     ap.add_argument("--labels", action="store_true", help="auxiliary losses on the task's labels")
+    ap.add_argument("--aux-weight", type=float, default=0.1, help="the weight of each auxiliary loss")
     ap.add_argument("--width", type=int, default=128)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default=None)
@@ -112,7 +113,7 @@ def main() -> None:
                       "moved": torch.tensor([s.position_index for s in batch]),
                       "arrangement": torch.tensor([[palette.index(k) for k in s.arrangement] for s in batch])}
             for part in auxiliary_loss(aux, labels).values():
-                loss = loss + 0.1 * part
+                loss = loss + args.aux_weight * part
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(head.parameters(), 1.0)

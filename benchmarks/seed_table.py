@@ -1,4 +1,4 @@
-"""Mean and spread over seeds of the figures issue #10 targets, from ``crossllm eval`` outputs.
+"""Mean and spread over seeds of the headline figures, from ``crossllm eval`` outputs.
 
     python benchmarks/seed_table.py runs/s0/eval/metrics.json runs/s1/... runs/s2/... [--labels "seed 0,seed 1,seed 2"]
     python benchmarks/seed_table.py runs/s0/eval/metrics.json,runs/s0/eval-translate/metrics.json ...
@@ -40,9 +40,7 @@ ROWS = [
     ("execute successful (%)", lambda m: 100 * _get(m, "execute", "test", "judge", "successful")),
     ("execute perfect (%)", lambda m: 100 * _get(m, "execute", "test", "judge", "perfect")),
     ("execute command following (%)", lambda m: 100 * (_get(m, "execute", "test", "sensitivity", "command_following") or 0)),
-    ("execute, recorded protocol: NRMSE (%)", lambda m: _get(m, "execute_recorded", "test", "action", "nrmse")),
-    ("execute, recorded protocol: successful (%)",
-     lambda m: 100 * _get(m, "execute_recorded", "test", "judge", "successful")),
+    ("repeat action successful (%)", lambda m: 100 * _get(m, "repeat_action", "test", "judge", "successful")),
     ("repeat action NRMSE (%)", lambda m: _get(m, "repeat_action", "test", "action", "nrmse")),
     ("repeat language, exact (%)", lambda m: 100 * _get(m, "repeat_language", "test", "language", "sentence_accuracy")),
     ("9 phrasings: successful, mean (%)", lambda m: 100 * float(np.mean(
@@ -52,7 +50,17 @@ ROWS = [
     ("9 phrasings: worst loss of success vs the canonical command (points)", lambda m: 100 * max(
         _get(m, "robustness", "test", "baseline", "successful") - p["successful"]
         for p in _get(m, "robustness", "test", "patterns").values())),
+    ("unseen verbs: action right (%)", lambda m: _unseen(m, "verb", "action_ok")),
+    ("unseen verbs: successful (%)", lambda m: _unseen(m, "verb", "successful")),
+    ("unseen colours: action right (%)", lambda m: _unseen(m, "colour", "action_ok")),
+    ("unseen colours: successful (%)", lambda m: _unseen(m, "colour", "successful")),
 ]
+
+
+def _unseen(m: dict, kind: str, key: str) -> float:
+    """The sample-weighted share over the unseen words of ``kind`` (the made-up controls left out)."""
+    words = [w for w in _get(m, "unseen_words", "test", "words") if w["kind"] == kind and not w.get("control")]
+    return 100 * sum(w[key] * w["n"] for w in words) / sum(w["n"] for w in words)
 
 
 def _merged(files: list[str]) -> dict:

@@ -5,6 +5,7 @@ from .errors import DataError
 from .fetch import DEFAULT_URL, default_cache_dir, fetch_clant
 from .normalize import MinMaxNormalizer, fit_normalizers
 from .resolve import load_dataset, resolve_data_root
+from .shaped import make_shaped_synthetic, shaped_action_overrides
 from .splits import DEFAULT_HOLDOUT, SPLIT_SCHEMES, compositional_split
 from .synthetic import ACTION_LENGTHS, ACTIONS, COLOURS, REST_POSE, make_synthetic
 from .types import POSITIONS, ActionDataset, ActionSample
@@ -28,7 +29,9 @@ __all__ = [
     "fit_normalizers",
     "load_clant",
     "load_dataset",
+    "make_shaped_synthetic",
     "make_synthetic",
     "resolve_data_root",
+    "shaped_action_overrides",
     "write_clant_layout",
 ]

@@ -43,13 +43,14 @@ class ActionSample:
 
     @property
     def position(self) -> str:
-        """Cube position the action manipulates: "L", "M" or "R"."""
+        """Cube position the action manipulates: "L", "M" or "R" (a number in data sets of
+        other shapes, ``crossllm/data/shaped.py``)."""
         return self.action.split("-")[1]
 
     @property
     def position_index(self) -> int:
         """Index of the manipulated cube in `arrangement`."""
-        return POSITIONS.index(self.position)
+        return int(self.position) if self.position.isdigit() else POSITIONS.index(self.position)
 
 
 @dataclass
