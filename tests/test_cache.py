@@ -86,6 +86,8 @@ def test_lower_of_distinct_rows_runs_each_prompt_once(family, tiny_dir, monkeypa
     valid = text.attention_mask.bool()
     torch.testing.assert_close(got[valid], want[valid], atol=1e-5, rtol=1e-5)
     assert sum(rows) == 3, rows
+    with torch.no_grad():  # a new policy head holds the first pose whatever it reads
+        m.action_decoder.out.weight.normal_(0.0, 0.05)
     traj = m.act(prompts)
     assert all(np.allclose(traj[0], traj[i]) for i in (2, 5)) and not np.allclose(traj[0], traj[1])
 

@@ -57,9 +57,16 @@ def test_errors_are_one_line_messages_not_tracebacks(tmp_path):
 
 
 @pytest.mark.parametrize("family", ["llama", "t5"])
-def test_train_without_config_names_the_decoder_only_recipe(tiny_dir, tmp_path, family):
-    """Bare defaults are the paper's encoder-decoder settings: a decoder-only model is pointed to its recipe."""
+def test_train_without_config_trains_the_recipe(tiny_dir, tmp_path, family):
+    """``crossllm train --llm X``: the recipe (crossllm/configuration/recipe.yaml), for either kind of LLM."""
+    import yaml
+
+    from crossllm import load_config
+
     res = runner.invoke(app, ["train", "--llm", str(tiny_dir(family)), "--data", "synthetic", "--max-steps", "1",
                               "--batch-size", "2", "--out", str(tmp_path / "run"), "--quiet", "--no-show", *TINY])
     assert res.exit_code == 0, res.output
-    assert ("--config smollm2-135m" in res.output) == (family == "llama")
+    ran = yaml.safe_load((tmp_path / "run" / "config.yaml").read_text())
+    recipe = load_config("recipe")
+    assert ran["task"]["signals"] == recipe.task.signals and ran["model"]["cmt"]["null_baseline"] is True
+    assert ran["model"]["action"]["decoder"] == "policy" and ran["train"]["lr"] == recipe.train.lr

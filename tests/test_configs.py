@@ -50,6 +50,8 @@ def test_crosst5_small_is_the_papers_run():
     assert cfg.task.probabilities()["translate"] == 0.75  # the paper's 3/4 translate
     assert cfg.data.normalization == "train+test"  # as the paper did (the comment says it leaks)
     assert cfg.data.replace_hyphens is True
+    # the paper's protocol: PTAE's recorded inputs and its step-wise LSTM decoder
+    assert (cfg.task.protocol, m.action.decoder) == ("recorded", "lstm")
     # the same through the CLI's lookup of a shipped config by name
     from crossllm.cli import _config_path
 
@@ -57,9 +59,11 @@ def test_crosst5_small_is_the_papers_run():
 
 
 def test_flan_t5_small_config():
-    cfg = load_config(CONFIGS_DIR / "flan-t5-small.yaml")
+    """FLAN-T5 trains the recipe as it is: execute through the policy head, from the scene."""
+    cfg, recipe = load_config(CONFIGS_DIR / "flan-t5-small.yaml"), load_config("recipe")
     assert (cfg.model.llm, cfg.model.split, cfg.train.loss) == ("google/flan-t5-small", None, "mixed")
-    assert cfg.data.normalization == "train" and cfg.train.max_steps is None and cfg.train.epochs > 0
+    assert (cfg.model.action.decoder, cfg.task.protocol) == ("policy", "scene")
+    assert cfg.train == recipe.train and cfg.task == recipe.task and cfg.data == recipe.data
 
 
 @pytest.mark.parametrize("name", ["smollm2-135m", "quickstart"])

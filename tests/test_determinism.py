@@ -77,4 +77,6 @@ def test_train_seed_seeds_the_new_modules(tiny_dir, tmp_path):
     assert _same(weights(4), weights(4)) and not _same(weights(4), weights(5))
     direct = _new_weights(CrossModel.from_pretrained(str(tiny_dir("t5")), seed=4, cmt={"residual_init": "random"}))
     from_cfg = weights(4)  # the same weights as the API's seed=4 (normalisers differ: fitted on the data)
-    assert all(torch.equal(direct[k], from_cfg[k]) for k in direct if not k.startswith("normalizers"))
+    # what the data fits (normalisers; the policy head's command statistics) is not drawn
+    fitted = ("normalizers", "action_decoder.command_")
+    assert all(torch.equal(direct[k], from_cfg[k]) for k in direct if not k.startswith(fitted))

@@ -258,7 +258,8 @@ def test_frozen_llm_in_half_precision_trains_and_reloads(family, dtype, tiny_dir
     t = Trainer(cfg, dataset=make_synthetic(), progress=False)
     result = t.fit()
     assert all(p.dtype == getattr(torch, dtype) for p in t.model.llm.parameters())  # the frozen half
-    assert all(v.dtype == torch.float32 for v in t.model.trainable_state_dict().values())  # what trains
+    assert all(v.dtype == torch.float32 for v in t.model.trainable_state_dict().values()
+               if v.is_floating_point())  # what trains
     assert all(torch.isfinite(torch.tensor(h["loss"])) for h in result.history)
     m = CrossModel.from_pretrained(str(result.final_checkpoint))
     assert next(m.llm.parameters()).dtype == getattr(torch, dtype)

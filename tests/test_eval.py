@@ -96,7 +96,10 @@ def test_eval_writes_every_file_with_the_documented_schema(evaluated):
                 assert lang["target"] == "text" and "judge" not in e
                 _share(lang["sentence_accuracy"])
                 _bleu(lang["bleu2"])
-            assert e["action"]["nrmse"] > 0 and e["action"]["nrmse_padded"] > 0
+            # an untrained policy head holds the first pose: exact where the target does too
+            assert e["action"]["nrmse"] >= 0 and e["action"]["nrmse_padded"] >= 0
+            if signal in ("execute", "repeat_action"):  # a whole motion's target: never held exactly
+                assert e["action"]["nrmse"] > 0
     for split in ("train", "test"):
         r = m["translate_retention"][split]
         for key in ("crossmodel_vs_unsplit", "crossmodel_vs_reference", "unsplit_vs_reference"):
@@ -154,9 +157,9 @@ def test_describe_accuracy_equals_a_hand_computation_over_the_generated_strings(
         assert len(desc) == LIMIT
         hand = np.mean([" ".join(r["output"].split()) == " ".join(r["target"].split()) for r in desc])
         assert m["describe"][split]["language"]["sentence_accuracy"] == pytest.approx(hand, abs=1e-12)
-        execute = [r for r in rows if r["signal"] == "execute" and r["split"] == split]
-        empty = np.mean([r["output"].strip() == "" for r in execute])
-        assert m["execute"][split]["language"]["empty_share"] == pytest.approx(empty, abs=1e-12)
+        # execute through the policy head has no text: nothing is generated, nothing scored
+        assert not [r for r in rows if r["signal"] == "execute" and r["split"] == split]
+        assert "language" not in m["execute"][split]
 
 
 @pytest.fixture(scope="module")
@@ -315,13 +318,10 @@ def test_evaluation_generates_only_what_it_scores(fresh, monkeypatch):
     # describe: each row's budget is its own reference + 8 (the first call holds every row)
     own = sorted(len(model.tokenizer(_canonical(s), add_special_tokens=False)["input_ids"]) + 8 for s in ds.test)
     assert len(set(own)) > 1 and sorted(seen["describe"][0][1]) == own, (own, seen["describe"])
-    for signal in ("execute", "repeat_action"):
-        assert {t for _, t in seen[signal]} == {2}, signal
+    assert seen["execute"] == []  # the policy head's execute has no text to generate
+    assert {t for _, t in seen["repeat_action"]} == {2}
     assert sum(n for n, _ in seen["describe"]) == 2 * 12  # own outputs + swapped actions
     assert sum(n for n, _ in seen["repeat_action"]) == 2 * 12
-    # execute with --robustness (9 patterns + baseline): only the signal's own 12 rows, and the
-    # same 12 under the recorded protocol (report.md's side-by-side row)
-    assert sum(n for n, _ in seen["execute"]) == 2 * 12
 
 
 def test_robustness_patterns_reuse_the_action_encodings_with_equal_metrics(fresh, monkeypatch):

@@ -55,7 +55,9 @@ def test_info_shows_a_checkpoint_of_every_method(method, tiny_dir, tmp_path):
 
 
 def test_a_method_registered_at_run_time_trains_reloads_and_shows(custom_method, tiny_dir, tmp_path):
-    result = _trained(tiny_dir("llama"), tmp_path / "run", "cmt-gain", "model.gain.init=0.5")
+    # repeat action: the action decoder reads the CMT's output of the (gained) observed motion
+    result = _trained(tiny_dir("llama"), tmp_path / "run", "cmt-gain", "model.gain.init=0.5",
+                      "task.signals={repeat_action: 1.0}")
     assert result.step == 2
     model = CrossModel.from_pretrained(str(result.final_checkpoint))
     assert type(model) is custom_method.GainCMTModel and model.config.gain.init == 0.5

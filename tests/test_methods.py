@@ -178,8 +178,9 @@ def test_every_method_trains_and_lowers_its_loss(method, family, tiny_dir, tmp_p
     before = t.evaluate_losses("train", max_samples=16)
     result = t.fit()
     after = t.evaluate_losses("train", max_samples=16)
-    for signal in before:
-        assert after[signal]["loss"] < before[signal]["loss"], (signal, before[signal], after[signal])
+    for signal in before:  # translate's pose starts held exactly by the new policy head: nothing to lower
+        if before[signal]["action"] > 0:
+            assert after[signal]["loss"] < before[signal]["loss"], (signal, before[signal], after[signal])
     if method != "cmt":  # LoRA trained (B starts at zero) and the checkpoint rebuilds the method
         assert any(float(p.detach().abs().max()) > 0 for n, p in t.model.llm.named_parameters() if ".lora_B." in n)
         r = CrossModel.from_pretrained(str(result.final_checkpoint))
@@ -281,9 +282,7 @@ def test_compare_command_table_is_recomputed_from_its_predictions(tiny_dir, tmp_
         got = r["scores"]["execute"]["test"]
         assert got["action"]["nrmse"] == pytest.approx(nrmse, rel=1e-9) and got["n"] == 4
         assert rows["execute: NRMSE %"][col] == f"{nrmse:.2f}"
-        empty = sum(normalize_text(o) == "" for o in ex.outputs) / 4
-        assert got["language"]["empty_share"] == empty
-        assert rows["execute: empty outputs %"][col] == f"{100 * empty:.1f}"
+        assert ex.outputs is None and "language" not in got  # the policy head's execute has no text
         # the robustness baseline is the training phrasing: execute's own trajectories
         assert r["scores"]["robustness"]["test"]["baseline"]["nrmse"] == pytest.approx(nrmse, rel=1e-9)
         assert len(r["scores"]["robustness"]["test"]["patterns"]) == 9

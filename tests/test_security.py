@@ -144,7 +144,7 @@ def test_training_writes_only_under_out_and_the_cache(tiny_dir, tmp_path):
                         "--out", "run", "--max-steps", "3", "--batch-size", "4", "--quiet",
                         "--set", "train.cache_dir=cache", "--set", "train.save_every=0.003",
                         "--set", "model.action.hidden=16", "--set", "model.cmt.ff=32",
-                        "--set", "task.signals={execute: 1.0}"],
+                        "--set", "task.signals={describe: 1.0}"],
                        cwd=work, env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     out, cache = work / "run", work / "cache"

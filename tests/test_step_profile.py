@@ -76,7 +76,8 @@ def test_step_ab_times_both_setups_on_the_same_batches(tiny_dir, tmp_path, monke
 
     monkeypatch.setattr(Trainer, "train_step", spy)
     common = [f"model.llm={tiny_dir('llama')}", "data.source=synthetic", "train.batch_size=8",
-              "model.action.hidden=32", "model.cmt.ff=64"]
+              "model.action.hidden=32", "model.cmt.ff=64",  # the LSTM decoder's backward is what is timed
+              "model.action.decoder=lstm", "task.protocol=recorded"]
     report = step_ab.main(["--steps", "2", "--warmup", "1", "--signal", "describe", "--signal", "translate",
                            *[f"--a={o}" for o in common], *[f"--b={o}" for o in common],
                            "--b", "train.mixed_precision=bf16", "--a-decoder-autograd",

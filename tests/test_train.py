@@ -19,6 +19,9 @@ def tiny_cfg(model_dir, out, *extra):
                               "model.action.hidden=32", "model.cmt.ff=64", "task.preset=original-code", *extra])
 
 
+# PTAE's protocol: execute trains its text too, and the LSTM decoder's first output is not exact
+RECORDED = ("task.protocol=recorded", "model.action.decoder=lstm")
+
 # enough translate steps to pull the h-vector loss down while the other signals train W
 MIX = "task.signals={translate: 0.5, describe: 0.125, execute: 0.125, repeat_action: 0.125, repeat_language: 0.125}"
 
@@ -84,7 +87,7 @@ def test_loss_modes_pick_their_language_loss_and_train(mode, translate, others, 
     (translate against its own frozen states, the others against the frozen states of the
     target text)."""
     t = Trainer(tiny_cfg(tiny_dir("t5"), tmp_path / mode, "train.max_steps=4", f"train.loss={mode}",
-                         "model.cmt.residual_init=random"), progress=False)
+                         "model.cmt.residual_init=random", *RECORDED), progress=False)
     tr = t.task.batch("translate", "train", [0, 1], None)
     assert tr.language_loss == translate
     assert tr.targets == (tr.references if mode == "decoder" else None)
@@ -178,7 +181,7 @@ def test_action_loss_is_the_mean_squared_error_over_valid_steps(built):
 
 
 def test_alpha_and_beta_weight_the_two_losses(built):
-    model, task = built("t5", "train.alpha=0.25", "train.beta=3")
+    model, task = built("t5", "train.alpha=0.25", "train.beta=3", *RECORDED)
     b = task.batch("describe", "train", [0, 1, 2], None, variant=0)
     with torch.no_grad():
         total, parts = task.loss(b)

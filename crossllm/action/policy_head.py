@@ -17,6 +17,8 @@ the labels it has; inference never reads them.
 """
 from __future__ import annotations
 
+import zlib
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -81,8 +83,10 @@ class PolicyHead(nn.Module):
     def add_auxiliary(self, name: str, shape: tuple[int, ...], classes: int) -> None:
         """A classification head for a label of ``shape`` per sample (``()`` or ``(k,)``) with
         ``classes`` values, read from the mixed tokens' mean."""
-        if name not in self.auxiliary:
-            self.auxiliary[name] = _AuxiliaryHead(self.width, shape, classes).to(self.out.weight.device)
+        if name not in self.auxiliary:  # its first weights from its name: not from what ran before
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(zlib.crc32(name.encode()))
+                self.auxiliary[name] = _AuxiliaryHead(self.width, shape, classes).to(self.out.weight.device)
 
     def add_auxiliary_from_state(self, state: dict[str, Tensor], prefix: str) -> None:
         """Rebuild the auxiliary heads a saved state (keys under ``prefix``) holds."""
