@@ -1,6 +1,6 @@
 """Quickstart: give SmolLM2-135M robot-action abilities, use the result, and evaluate it.
 
-    python examples/quickstart.py                          # offline, 150 training steps
+    python examples/quickstart.py                          # offline, 700 training steps
     CROSSLLM_EXAMPLE_TINY=1 python examples/quickstart.py  # seconds: tiny random LLM, synthetic data
 
 The full run reads configs/quickstart.yaml: SmolLM2-135M-Instruct (shipped by the PyPI package
@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def main() -> None:
-    # 1. Train: only the CMT and the LSTM action model learn; the LLM stays frozen.
+    # 1. Train: only the CMT, the action encoder and the policy head learn; the LLM stays frozen.
     cfg = load_config(ROOT / "configs" / "quickstart.yaml", tiny_overrides("llama") if TINY else [])
     trainer = Trainer(cfg, progress=not TINY)
     result = trainer.fit()
