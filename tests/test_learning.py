@@ -19,10 +19,10 @@ import pytest
 from crossllm import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
-STEPS = 300
+STEPS = 400
 # The shipped recipe with more describe steps: describe learns its verbs from text steps, and
 # the policy head learns execute in far fewer steps than the recipe gives it.
-MIX = ["task.signals={translate: 0.03, describe: 0.45, execute: 0.35, repeat_action: 0.12, repeat_language: 0.05}"]
+MIX = ["task.signals={translate: 0.03, describe: 0.45, execute: 0.4, repeat_action: 0.07, repeat_language: 0.05}"]
 
 pytestmark = pytest.mark.slow
 

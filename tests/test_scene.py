@@ -268,6 +268,10 @@ def test_auxiliary_labels_train_their_heads_and_a_switch_turns_them_off(tiny_dir
     assert batch.labels["moved"].tolist() == [train[i].position_index for i in range(6)]
     assert batch.labels["arrangement"].shape == (6, 3)
     assert task.batch("translate", "train", [0, 1], None).labels is None
+    from crossllm.training.train import shard_batch
+
+    half = shard_batch(batch, 1, 2)  # a DDP rank keeps its rows of every label too
+    assert all(torch.equal(half.labels[k], batch.labels[k][1::2]) for k in batch.labels)
     total, logs = task.loss(batch)
     assert {"verb", "moved", "arrangement"} <= set(logs) and float(total.detach()) > logs["action"]
     total.backward()

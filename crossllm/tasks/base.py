@@ -135,6 +135,9 @@ class Task(ABC):
         for name, l_part in auxiliary_loss(out.auxiliary or {}, batch.labels or {}).items():
             total = total + AUXILIARY_WEIGHT * l_part
             logs[name] = float(l_part.detach())
+        for name, logits in (out.auxiliary or {}).items():  # DDP waits for a gradient of every output
+            if name not in (batch.labels or {}) and logits.requires_grad:  # it can reach: zeros, then
+                total = total + 0.0 * logits.float().sum()
         return total, {"loss": float(total.detach()), **logs}
 
     def _hidden_text_mse(self, hidden: Tensor, mask: Tensor, texts: list[str], lower_fn) -> Tensor:

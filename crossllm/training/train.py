@@ -369,6 +369,8 @@ def shard_batch(batch, rank: int, world: int):
             return dataclasses.replace(v, **{f.name: cut(getattr(v, f.name)) for f in dataclasses.fields(v)})
         if isinstance(v, list) or (torch.is_tensor(v) and v.dim() > 0):
             return v[rank::world]
+        if isinstance(v, dict):  # per-row labels by name (SignalBatch.labels)
+            return {k: cut(x) for k, x in v.items()}
         return v
 
     return cut(batch)
