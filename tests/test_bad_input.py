@@ -465,14 +465,15 @@ def model_other_split(w):
 
 
 def _future_checkpoint(w):
-    from crossllm.training.checkpoint import CONFIG_NAME, MANIFEST_NAME, _sha256
+    from crossllm.files import MANIFEST_NAME, sha256_file
+    from crossllm.training.checkpoint import CONFIG_NAME
 
     d = Path(shutil.copytree(w.ckpt(), w.root / "future"))
     meta = json.loads((d / CONFIG_NAME).read_text())
     meta.update(format_version=99, crossllm_version="9.0.0")
     (d / CONFIG_NAME).write_text(json.dumps(meta))
     manifest = json.loads((d / MANIFEST_NAME).read_text())  # written consistently by that newer version
-    manifest[CONFIG_NAME] = {"size": (d / CONFIG_NAME).stat().st_size, "sha256": _sha256(d / CONFIG_NAME)}
+    manifest[CONFIG_NAME] = {"size": (d / CONFIG_NAME).stat().st_size, "sha256": sha256_file(d / CONFIG_NAME)}
     (d / MANIFEST_NAME).write_text(json.dumps(manifest))
 
 

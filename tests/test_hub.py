@@ -13,8 +13,8 @@ import torch
 import yaml
 
 from crossllm import CrossModel
-from crossllm.training import hub as hub_mod
-from crossllm.training.checkpoint import verify
+from crossllm.training import card as card_mod
+from crossllm.training.checkpoint import add_evaluation, verify
 from crossllm.errors import ModelLoadError
 
 
@@ -38,9 +38,9 @@ def test_every_checkpoint_carries_a_model_card(tiny_model, tiny_dir, tmp_path):
     assert f"A frozen `{tiny_dir('llama')}`" in card
     meta = {**json.loads((path / "crossllm_config.json").read_text())}
     meta["base"]["name"] = "smollm2-135m-instruct"
-    assert _front_matter(hub_mod.model_card(meta))["base_model"] == "HuggingFaceTB/SmolLM2-135M-Instruct"
+    assert _front_matter(card_mod.model_card(meta))["base_model"] == "HuggingFaceTB/SmolLM2-135M-Instruct"
     meta["base"]["name"] = "google/flan-t5-small"
-    assert _front_matter(hub_mod.model_card(meta))["base_model"] == "google/flan-t5-small"
+    assert _front_matter(card_mod.model_card(meta))["base_model"] == "google/flan-t5-small"
     assert "cmt" in front["tags"] and "split-1" in front["tags"] and front["datasets"]
     trainable = sum(p.numel() for p in tiny_model.parameters() if p.requires_grad)
     assert f"{trainable:,}" in card and "after block 1 of" in card and "`cmt`" in card
@@ -49,14 +49,14 @@ def test_every_checkpoint_carries_a_model_card(tiny_model, tiny_dir, tmp_path):
 
 def test_eval_metrics_go_into_the_card_and_replace_earlier_ones(tiny_model, tmp_path):
     path = tiny_model.save_pretrained(tmp_path / "ckpt")
-    hub_mod.add_evaluation(path, "| metric | value |\n|---|---:|\n| describe | 12.5 |")
-    hub_mod.add_evaluation(path, "| metric | value |\n|---|---:|\n| describe | 97.5 |")
+    add_evaluation(path, "| metric | value |\n|---|---:|\n| describe | 12.5 |")
+    add_evaluation(path, "| metric | value |\n|---|---:|\n| describe | 97.5 |")
     card = (path / "README.md").read_text()
     assert "97.5" in card and "12.5" not in card and "Not evaluated yet" not in card
-    assert card.count(hub_mod.EVAL_BEGIN) == card.count(hub_mod.EVAL_END) == 1
+    assert card.count(card_mod.EVAL_BEGIN) == card.count(card_mod.EVAL_END) == 1
     verify(path)
     (path / "README.md").unlink()  # a checkpoint from before cards: eval writes one
-    hub_mod.add_evaluation(path, "| describe | 50.0 |")
+    add_evaluation(path, "| describe | 50.0 |")
     assert "50.0" in (path / "README.md").read_text()
     assert _front_matter((path / "README.md").read_text())["library_name"] == "crossllm"
 
@@ -97,7 +97,7 @@ class _LocalHub:
         monkeypatch.setattr(huggingface_hub, "HfApi", Api)
         monkeypatch.setattr(huggingface_hub, "hf_hub_download", hf_hub_download)
         monkeypatch.setattr(huggingface_hub, "snapshot_download", snapshot_download)
-        monkeypatch.setattr(loading, "_hub_reachable", lambda timeout=3.0: True)
+        monkeypatch.setattr(loading, "hub_reachable", lambda timeout=3.0: True)
 
 
 def test_push_to_hub_and_load_by_repo_id(tiny_model, tmp_path, monkeypatch):

@@ -16,7 +16,8 @@ from pathlib import Path
 import pytest
 
 from crossllm import CheckpointError, CrossModel, ModelLoadError
-from crossllm.training.checkpoint import MANIFEST_NAME, WEIGHTS_NAME, _sha256
+from crossllm.files import MANIFEST_NAME, sha256_file
+from crossllm.training.checkpoint import WEIGHTS_NAME
 
 
 class _Bomb:
@@ -71,7 +72,7 @@ def _forge(ckpt: Path, payload: bytes) -> None:
     """Replace a checkpoint's weights and re-sign its manifest (as an attacker could)."""
     (ckpt / WEIGHTS_NAME).write_bytes(payload)
     manifest = json.loads((ckpt / MANIFEST_NAME).read_text())
-    manifest[WEIGHTS_NAME] = {"size": len(payload), "sha256": _sha256(ckpt / WEIGHTS_NAME)}
+    manifest[WEIGHTS_NAME] = {"size": len(payload), "sha256": sha256_file(ckpt / WEIGHTS_NAME)}
     (ckpt / MANIFEST_NAME).write_text(json.dumps(manifest))
 
 

@@ -139,7 +139,7 @@ def hold_last(traj: np.ndarray, length: int) -> np.ndarray:
     return np.concatenate([traj, np.repeat(traj[-1:], length - len(traj), axis=0)])
 
 
-def _point_to_polyline(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+def point_to_polyline(points: np.ndarray, path: np.ndarray) -> np.ndarray:
     """Distance (N,) of each point (N, 3) to the polyline through ``path`` (M, 3)."""
     if len(path) == 1:
         return np.linalg.norm(points - path[0], axis=-1)
@@ -213,8 +213,8 @@ class KinematicJudge(ActionJudge):
         ref_path = self._palms[_check_code(code)]
         stroke = hold_last(traj, len(ref_path))
         pred_path = palm_positions(stroke)[:, self.active_arm[code]]
-        max_dev = float(_point_to_polyline(pred_path, ref_path).max())
-        covered = _point_to_polyline(self._dense[code], pred_path)
+        max_dev = float(point_to_polyline(pred_path, ref_path).max())
+        covered = point_to_polyline(self._dense[code], pred_path)
         return PathComparison(max_dev, float(np.mean(covered <= SUCCESS_TOL_M)),
                               float(np.mean(covered <= PERFECT_TOL_M)))
 

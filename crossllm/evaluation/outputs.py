@@ -7,9 +7,8 @@ from pathlib import Path
 
 from crossllm.evaluation.common import write_json
 from crossllm.evaluation.plots import plot_curves, plot_hand_paths, plot_progress, plot_robustness, plot_trajectories
-from crossllm.training.checkpoint import is_checkpoint
+from crossllm.training.checkpoint import add_evaluation, is_checkpoint
 from crossllm.evaluation.report import card_table, render_report
-from crossllm.training.hub import add_evaluation
 from crossllm.evaluation.signals_eval import SignalRun, make_judge
 
 TRAJECTORY_SAMPLES = 3  # samples per trajectory plot

@@ -9,6 +9,8 @@ matplotlib.use("Agg")  # files only, never a window (works headless and in CI)
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from crossllm.evaluation.judge import POSITIONS, SampleContext, point_to_polyline  # noqa: E402
+from crossllm.evaluation.kinematics import palm_positions  # noqa: E402
 from crossllm.evaluation.signals_eval import SignalRun  # noqa: E402
 
 # CLANT's joint order (columns 0-4 right arm, 5-9 the same joints of the left arm).
@@ -213,8 +215,6 @@ def cube_positions(judge) -> dict[str, np.ndarray]:
     """Where each cube position's four strokes (push, pull, two slides) meet, on the table
     (x forward, y to the robot's left; metres): the data set has no cube coordinates, and that
     meeting point is where every stroke of that position touches its cube."""
-    from crossllm.evaluation.judge import POSITIONS, _point_to_polyline
-
     found = {}
     for p in POSITIONS:
         codes = [c for c in judge.references if c.split("-")[1] == p]
@@ -222,7 +222,7 @@ def cube_positions(judge) -> dict[str, np.ndarray]:
         if not paths:
             continue
         points = np.concatenate(paths)
-        cost = sum(_point_to_polyline(np.c_[points, np.zeros(len(points))], np.c_[q, np.zeros(len(q))])
+        cost = sum(point_to_polyline(np.c_[points, np.zeros(len(points))], np.c_[q, np.zeros(len(q))])
                    for q in paths)
         found[p] = points[int(np.argmin(cost))]
     return found
@@ -232,9 +232,6 @@ def plot_hand_paths(run: SignalRun, samples: list, judge, path: Path, per_action
     """The active hand's path over the table, seen from above (forward kinematics of the
     palm): generated (solid) against recorded (dashed), for ``per_action`` samples of each
     action, with the cube positions marked and each panel titled with the judge's verdict."""
-    from crossllm.evaluation.judge import SampleContext
-    from crossllm.evaluation.kinematics import palm_positions
-
     chosen: dict[str, list[int]] = {}
     for k, i in enumerate(run.indices):
         code = samples[i].action

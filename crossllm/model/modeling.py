@@ -7,6 +7,7 @@ The hooks at the end of the class are where methods differ for the code around t
 from __future__ import annotations
 
 import dataclasses
+import tempfile
 from dataclasses import dataclass
 from contextlib import contextmanager, nullcontext
 from pathlib import Path
@@ -23,6 +24,7 @@ from ..adapters import adapter_for
 from ..adapters.budgets import take_budgets
 from ..errors import ConfigError
 from . import factory
+from ..training import hub
 from ..training.checkpoint import save_checkpoint
 from .loading import ResolvedLLM
 from .lower_memo import LowerMemo
@@ -98,7 +100,7 @@ class CrossModel(nn.Module):
 
     def save_pretrained(self, directory: str | Path) -> Path:
         """Write the trainable weights (safetensors), a JSON config naming the base LLM and a
-        model card (``README.md``, ``crossllm/training/hub.py``)."""
+        model card (``README.md``, ``crossllm/training/card.py``)."""
         return save_checkpoint(self, directory)
 
     def push_to_hub(self, repo_id: str, *, token: str | None = None, private: bool | None = None,
@@ -106,14 +108,10 @@ class CrossModel(nn.Module):
         """Save the trainable weights and upload them with their card to the Hugging Face Hub
         repo ``repo_id`` (created if needed); ``from_pretrained(repo_id)`` loads them back.
         Offline it fails at once, naming the cause."""
-        import tempfile
-
-        from ..training.hub import push_to_hub
-
         with tempfile.TemporaryDirectory() as tmp:
             path = self.save_pretrained(Path(tmp) / "checkpoint")
-            return push_to_hub(path, repo_id, token=token, private=private, revision=revision,
-                               commit_message=commit_message)
+            return hub.push_to_hub(path, repo_id, token=token, private=private, revision=revision,
+                                   commit_message=commit_message)
 
     def train(self, mode: bool = True) -> "CrossModel":
         super().train(mode)

@@ -1,3 +1,3 @@
 """Training: the trainer (``train.py``), the frozen-stack cache (``cache.py``), checkpoint I/O
-(``checkpoint.py``), model cards and the Hugging Face Hub (``hub.py``) and the comparison
-command (``compare.py``)."""
+(``checkpoint.py``, written atomically with a manifest by ``crossllm/files.py``), model cards
+(``card.py``), the Hugging Face Hub (``hub.py``) and the comparison command (``compare.py``)."""

@@ -8,11 +8,9 @@ JSON only). Building a model from a checkpoint is :func:`crossllm.model.factory.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import random
-import shutil
 import tempfile
 import warnings
 from pathlib import Path
@@ -26,26 +24,18 @@ from safetensors.torch import load_file, save_file
 from .. import __version__
 from ..adapters import adapter_for
 from ..errors import CheckpointError
-from .hub import CARD_NAME, write_card
+from ..files import MANIFEST_NAME, sha256_file, write_atomic_dir
+from .card import CARD_NAME, model_card, with_evaluation, write_card
 from ..configuration.schema import to_dict
 
 CONFIG_NAME = "crossllm_config.json"
 WEIGHTS_NAME = "model.safetensors"
-MANIFEST_NAME = "manifest.json"
 STATE_TENSORS = "training_state.safetensors"
 FORMAT_VERSION = 1
 
 
 def is_checkpoint(path: str | os.PathLike) -> bool:
     return (Path(path) / CONFIG_NAME).is_file()
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def llm_fingerprint(llm) -> dict[str, Any]:
@@ -55,34 +45,6 @@ def llm_fingerprint(llm) -> dict[str, Any]:
     adapter = adapter_for(llm)
     return {"model_type": llm.config.model_type, "hidden_size": adapter.hidden_size,
             "vocab_size": int(llm.config.vocab_size), "num_layers": adapter.num_blocks}
-
-
-def write_atomic_dir(final: Path, write: callable) -> Path:
-    """Call ``write(tmpdir)`` then move tmpdir into place (replacing ``final``)."""
-    final = Path(final)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.tmp-", dir=final.parent))
-    try:
-        write(tmp)
-        files = sorted(p for p in tmp.rglob("*") if p.is_file())
-        # the model card is documentation: crossllm eval rewrites it, the Hub shows it
-        manifest = {str(p.relative_to(tmp)): {"size": p.stat().st_size, "sha256": _sha256(p)}
-                    for p in files if p.relative_to(tmp) != Path(CARD_NAME)}
-        (tmp / MANIFEST_NAME).write_text(json.dumps(manifest, indent=1))
-        for p in [*files, tmp / MANIFEST_NAME]:
-            with open(p, "rb") as f:
-                os.fsync(f.fileno())
-        old = None
-        if final.exists():
-            old = final.with_name(f".{final.name}.old-{os.getpid()}")
-            final.rename(old)
-        tmp.rename(final)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return final
 
 
 def verify(path: str | os.PathLike) -> None:
@@ -101,7 +63,7 @@ def verify(path: str | os.PathLike) -> None:
         f = path / name
         if not f.is_file():
             raise CheckpointError(f"checkpoint {str(path)!r}: {name} is missing")
-        if f.stat().st_size != size or _sha256(f) != sha:
+        if f.stat().st_size != size or sha256_file(f) != sha:
             raise CheckpointError(f"checkpoint {str(path)!r}: {name} is truncated or corrupted "
                                   f"(size {f.stat().st_size}, expected {size})")
 
@@ -143,7 +105,8 @@ def save_checkpoint(model, directory: str | os.PathLike, extra: dict[str, Any] |
         write_card(tmp, meta)
         model.save_extra_files(tmp)
 
-    return write_atomic_dir(Path(directory), write)
+    # the model card is documentation: crossllm eval rewrites it, the Hub shows it
+    return write_atomic_dir(Path(directory), write, unlisted=[CARD_NAME])
 
 
 def read_meta(path: str | os.PathLike) -> dict[str, Any]:
@@ -160,6 +123,22 @@ def read_meta(path: str | os.PathLike) -> dict[str, Any]:
             f"checkpoint {str(path)!r} was written by crossllm {meta.get('crossllm_version')} (format "
             f"{meta['format_version']}); this crossllm reads formats up to {FORMAT_VERSION}: upgrade crossllm")
     return meta
+
+
+def add_evaluation(directory: str | os.PathLike, markdown: str) -> Path:
+    """Put ``markdown`` (the metrics table) into the checkpoint's model card, replacing an
+    earlier evaluation; a checkpoint from before cards gets its card first. The card is not in
+    the manifest (documentation may change; the weights may not), and it is replaced atomically."""
+    directory = Path(directory)
+    card = directory / CARD_NAME
+    text = card.read_text() if card.is_file() else model_card(read_meta(directory))
+    fd, tmp = tempfile.mkstemp(prefix=f".{card.name}.", dir=directory)
+    with os.fdopen(fd, "w") as f:
+        f.write(with_evaluation(text, markdown))
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, card)
+    return card
 
 
 def valid_checkpoints(run_dir: str | os.PathLike) -> list[Path]:
