@@ -41,10 +41,59 @@ def test_every_checkpoint_carries_a_model_card(tiny_model, tiny_dir, tmp_path):
     assert _front_matter(card_mod.model_card(meta))["base_model"] == "HuggingFaceTB/SmolLM2-135M-Instruct"
     meta["base"]["name"] = "google/flan-t5-small"
     assert _front_matter(card_mod.model_card(meta))["base_model"] == "google/flan-t5-small"
-    assert "cmt" in front["tags"] and "split-1" in front["tags"] and front["datasets"]
+    assert "cmt" in front["tags"] and "split-1" in front["tags"]
+    assert "datasets" not in front  # saved outside a training run: the data set is not known
     trainable = sum(p.numel() for p in tiny_model.parameters() if p.requires_grad)
     assert f"{trainable:,}" in card and "after block 1 of" in card and "`cmt`" in card
     verify(path)  # the card is not part of the weights' manifest
+
+
+def _trained_card(tiny_dir, out: Path, source: str) -> tuple[dict, str]:
+    from crossllm.configuration.config import load_config
+    from crossllm.training.train import Trainer
+
+    cfg = load_config(None, [f"model.llm={tiny_dir('llama')}", f"data.source={source}", "train.max_steps=1",
+                             "train.batch_size=8", f"out={out}", "train.device=cpu", "model.action.hidden=32",
+                             "model.cmt.ff=64"])
+    final = Trainer(cfg, progress=False).fit().final_checkpoint
+    card = (final / "README.md").read_text()
+    return _front_matter(card), card
+
+
+def test_a_run_on_a_clant_folder_names_clant_never_the_folder(tiny_dir, tmp_path):
+    """--data DIR: the Hub reads ``datasets:`` as data set ids, so the card names the data set
+    that folder held (CLANT), and the folder's path appears nowhere in the front matter."""
+    from crossllm.data import make_synthetic, write_clant_layout
+
+    folder = write_clant_layout(make_synthetic(seed=0, n_arrangements=4), tmp_path / "my-data" / "CLANT")
+    front, card = _trained_card(tiny_dir, tmp_path / "run", str(folder))
+    assert front["datasets"] == ["CLANT"]
+    assert str(folder) not in card.split("---\n")[1]
+
+
+def test_a_run_on_synthetic_data_lists_no_data_set(tiny_dir, tmp_path, monkeypatch):
+    """data.source=auto on a machine without CLANT trains on the synthetic set: no data set of
+    the Hub's, so none is listed (the card said CLANT)."""
+    monkeypatch.delenv("CROSSLLM_DATA", raising=False)
+    monkeypatch.setenv("CROSSLLM_CACHE", str(tmp_path / "empty-cache"))
+    with pytest.warns(UserWarning, match="using the synthetic data set"):
+        front, card = _trained_card(tiny_dir, tmp_path / "run", "auto")
+    assert "datasets" not in front
+    assert "data `synthetic`" in card  # the body says which
+
+
+def test_the_card_of_an_older_checkpoint_names_clant_only_where_its_source_did(tiny_model, tmp_path):
+    """A checkpoint from before the trainer recorded its data set has only data.source."""
+    meta = json.loads((tiny_model.save_pretrained(tmp_path / "ckpt") / "crossllm_config.json").read_text())
+    for source, datasets in [(None, ["CLANT"]), ("clant", ["CLANT"]), ("synthetic", None), ("auto", None),
+                             (str(tmp_path / "some" / "folder"), None)]:
+        front = _front_matter(card_mod.model_card({**meta, "run": {"data": {"source": source}}}))
+        assert front.get("datasets") == datasets, source
+    for name, datasets in [("clant", ["CLANT"]), ("clant-compositional", ["CLANT"]), ("synthetic", None),
+                           ("shaped-synthetic", None), (None, None)]:
+        front = _front_matter(card_mod.model_card({**meta, "run": {"data": {"source": "clant"}},
+                                                   "dataset": {"name": name}}))
+        assert front.get("datasets") == datasets, name
 
 
 def test_eval_metrics_go_into_the_card_and_replace_earlier_ones(tiny_model, tmp_path):

@@ -18,7 +18,29 @@ from ..model.loading import ALIAS_HUB_IDS, is_repo_id
 CARD_NAME = "README.md"
 EVAL_BEGIN = "<!-- crossllm-eval-begin -->"
 EVAL_END = "<!-- crossllm-eval-end -->"
+# the data sets a card's ``datasets:`` names, by crossllm's name for them (a re-split one is
+# "<name>-compositional"); a generated set (synthetic, shaped-synthetic) or an unknown one is
+# no published data set and is not listed
+HUB_DATASETS = {"clant": "CLANT"}
 LOAD_PLACEHOLDER = "path/to/this/checkpoint"  # the "Use" section's name; push_to_hub puts the repo id
+
+
+def dataset_name(meta: dict[str, Any]) -> str | None:
+    """The name of the data set a checkpoint was trained on ("clant", "synthetic", ...), or None
+    where it is not known. The trainer records the loaded data set's name; an older checkpoint
+    has only the ``data.source`` it was given, which names CLANT for "clant" and for no source
+    (CLANT looked up in $CROSSLLM_DATA and the cache), and nothing for "auto" (CLANT or the
+    synthetic set, whichever was found) or a folder (any data, CLANT-shaped or not)."""
+    recorded = meta.get("dataset")
+    if isinstance(recorded, dict):
+        return recorded.get("name")
+    run = meta.get("run")
+    if not run:
+        return None  # save_pretrained outside a training run: the data is not known
+    source = run.get("data", {}).get("source")
+    if source is None or str(source).lower() == "clant":
+        return "clant"
+    return "synthetic" if source == "synthetic" else None
 
 
 def _count(meta: dict[str, Any], key: str) -> str:
@@ -31,7 +53,7 @@ def model_card(meta: dict[str, Any], repo_id: str | None = None) -> str:
     model, base = meta["model"], meta["base"]
     run = meta.get("run") or {}
     data = run.get("data", {})
-    dataset = "CLANT" if data.get("source") in ("clant", "auto", None) else str(data.get("source"))
+    dataset = dataset_name(meta)
     task = run.get("task", {})
     method = model.get("method", "cmt")
     action = model.get("action", {})
@@ -43,7 +65,10 @@ def model_card(meta: dict[str, Any], repo_id: str | None = None) -> str:
     front += [f"base_model: {hub_base}"] if is_repo_id(hub_base) else []
     front += ["tags:"]
     front += [f"- {t}" for t in tags]
-    front += ["datasets:", f"- {dataset}", "license: other", "---", ""]
+    # the Hub reads each entry as a dataset id: a data set's name, never a local folder
+    published = HUB_DATASETS.get((dataset or "").removesuffix("-compositional"))
+    front += ["datasets:", f"- {published}"] if published else []
+    front += ["license: other", "---", ""]
     load = repo_id or LOAD_PLACEHOLDER
     body = f"""# crossllm {method} on {base['name']}
 
@@ -61,7 +86,7 @@ translate, describe, execute, repeat action and repeat language.
 | frozen LLM parameters | {_count(meta, 'frozen')} |
 | action decoder | `{action.get('decoder', 'lstm')}`, horizon {action.get('horizon')} steps |
 | execute protocol | `{task.get('protocol', 'scene')}` |
-| training | {meta.get('step', meta.get('trainer', {}).get('step', 'unknown'))} steps, data `{data.get('source', 'unknown')}`, split scheme `{data.get('split', 'published')}` |
+| training | {meta.get('step', meta.get('trainer', {}).get('step', 'unknown'))} steps, data `{dataset or data.get('source') or 'unknown'}`, split scheme `{data.get('split', 'published')}` |
 | crossllm | {meta.get('crossllm_version')} |
 
 This checkpoint holds the trainable weights only (`model.safetensors`); the base LLM is

@@ -288,11 +288,16 @@ class Trainer:
         final = None
         if acc.is_main_process:
             final = self.out / "final"
-            save_checkpoint(self.model, final, extra={"run": to_dict(self.cfg), "step": self.step})
+            save_checkpoint(self.model, final, extra={**self._about(), "step": self.step})
         acc.wait_for_everyone()
         return TrainResult(self.out, self.step, self.epoch, self.history, final, time.time() - t0)
 
     # ---------------------------------------------------------------- checkpoints
+    def _about(self) -> dict:
+        """What a checkpoint records of its run: the config, and the data set actually loaded
+        (its name: data.source may be "auto" or a folder; the model card names the data set)."""
+        return {"run": to_dict(self.cfg), "dataset": {"name": getattr(self.dataset, "name", None)}}
+
     def checkpoint_dir(self, step: int) -> Path:
         return self.out / "checkpoints" / f"step-{step:07d}"
 
@@ -303,7 +308,7 @@ class Trainer:
         if acc.is_main_process:
             tensors, state = training_state(self.optimizer, self.gen, self.perm)
             state.update(step=self.step, epoch=self.epoch, pos=self.pos)
-            save_checkpoint(self.model, path, extra={"run": to_dict(self.cfg), "trainer": state},
+            save_checkpoint(self.model, path, extra={**self._about(), "trainer": state},
                             extra_tensors=tensors)
             self._prune()
         acc.wait_for_everyone()
