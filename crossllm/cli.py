@@ -39,7 +39,8 @@ def train(
                                          "default: the recipe, crossllm/configuration/recipe.yaml)."),
     llm: Optional[str] = typer.Option(None, help="Base LLM: hub id, local dir, .gguf file or 'smollm2-135m-instruct'."),
     split: Optional[int] = typer.Option(None, help="Split point (encoder block / decoder block index)."),
-    data: Optional[str] = typer.Option(None, help="CLANT directory, 'synthetic', or unset: $CROSSLLM_DATA, then the cache."),
+    data: Optional[str] = typer.Option(None, help="CLANT directory, 'synthetic', 'clant' ($CROSSLLM_DATA, then the cache) or 'auto'; "
+                                       "unset: the config's data.source (the recipe's: auto, CLANT if found, else synthetic)."),
     epochs: Optional[float] = typer.Option(None, help="Epochs (passes over the training samples)."),
     max_steps: Optional[int] = typer.Option(None, help="Stop after this many optimiser steps."),
     batch_size: Optional[int] = typer.Option(None, help="Batch size."),
@@ -123,12 +124,24 @@ def data_fetch(cache_dir: Optional[str] = typer.Option(None, help="Cache directo
 
 
 @data_app.command("info")
-def data_info(data: Optional[str] = typer.Option(None, help="CLANT directory or 'synthetic'.")):
-    """Show which data set would be used, and its size."""
-    from .data import load_dataset, resolve_data_root
+def data_info(data: Optional[str] = typer.Option(
+        None, help="A CLANT directory, 'clant' ($CROSSLLM_DATA, then the cache), 'synthetic' or 'auto'. Default: "
+                   "auto, as `crossllm train` (the recipe's data.source): CLANT if found, else the synthetic set.")):
+    """Show which data set training would use, where it comes from, and its size."""
+    from .data import choose_data, load_dataset, resolve_data_root
+    from .data.resolve import AUTO, GET_CLANT
 
-    ds = load_dataset(data)
-    typer.echo(f"{ds.name}: {len(ds.train)} train / {len(ds.test)} test samples (root: {resolve_data_root(data)})")
+    chosen = choose_data(AUTO if data is None else data)
+    ds = load_dataset(chosen.source)  # an explicit --data that is missing or not CLANT-shaped: an error here
+    if chosen.fell_back:
+        typer.echo(f"no CLANT directory found; looked in {', '.join(chosen.looked_in)}")
+        typer.echo(f"training with data.source {AUTO} (the recipe's, `crossllm train` without --data) "
+                   f"uses the synthetic data set, generated in code:")
+    root = resolve_data_root(chosen.source)
+    where = f"root: {root}" if root is not None else "generated, no files"
+    typer.echo(f"{ds.name}: {len(ds.train)} train / {len(ds.test)} test samples ({where})")
+    if chosen.fell_back:
+        typer.echo(f"to train on CLANT: {GET_CLANT}")
 
 
 @app.command()

@@ -24,6 +24,7 @@ from crossllm.data import (
     ActionDataset,
     DataError,
     MinMaxNormalizer,
+    choose_data,
     compositional_split,
     fetch_clant,
     fit_normalizers,
@@ -442,6 +443,28 @@ def test_resolve(tiny_layout, tmp_path, monkeypatch):
     monkeypatch.setenv("CROSSLLM_DATA", str(tmp_path / "nope"))
     with pytest.raises(DataError, match="nope"):
         resolve_data_root("clant")
+
+
+def test_auto_is_clant_where_found_else_synthetic_and_a_bad_setting_is_an_error(tiny_layout, tmp_path, monkeypatch):
+    """data.source auto, resolved once for training, evaluation and `crossllm data info`."""
+    from crossllm.configuration.config import load_config
+    from crossllm.training.train import build
+
+    monkeypatch.delenv("CROSSLLM_DATA", raising=False)
+    monkeypatch.setenv("CROSSLLM_CACHE", str(tmp_path / "cache"))
+    chosen = choose_data("auto")
+    assert chosen.source == "synthetic" and chosen.fell_back
+    assert chosen.looked_in == ("$CROSSLLM_DATA (not set)", f"{tmp_path / 'cache' / 'CLANT'} (not found)")
+    assert chosen.reason.startswith("CLANT not found (looked in $CROSSLLM_DATA (not set), ")
+    for spec in (None, "clant", "synthetic", str(tmp_path / "x")):  # the others are load_dataset's to resolve
+        assert choose_data(spec).source == spec and not choose_data(spec).fell_back
+    shutil.copytree(tiny_layout, tmp_path / "cache" / "CLANT")
+    assert choose_data("auto").source == str(tmp_path / "cache" / "CLANT") and not choose_data("auto").fell_back
+    monkeypatch.setenv("CROSSLLM_DATA", str(tmp_path / "nope"))  # set, pointing nowhere: no silent fallback
+    with pytest.raises(DataError, match=r"CROSSLLM_DATA=.*nope is not a directory"):
+        choose_data("auto")
+    with pytest.raises(DataError, match=r"CROSSLLM_DATA=.*nope is not a directory"):  # before any model loads
+        build(load_config(None, ["data.source=auto", "model.llm=./no-such-model"]))
 
 
 def test_load_dataset_synthetic():

@@ -4,7 +4,7 @@ from .clant import load_clant, write_clant_layout
 from .errors import DataError
 from .fetch import DEFAULT_URL, default_cache_dir, fetch_clant
 from .normalize import MinMaxNormalizer, fit_normalizers
-from .resolve import load_dataset, resolve_data_root
+from .resolve import DataChoice, choose_data, find_clant, load_dataset, resolve_data_root
 from .shaped import make_shaped_synthetic, shaped_action_overrides
 from .splits import DEFAULT_HOLDOUT, SPLIT_SCHEMES, compositional_split
 from .synthetic import ACTION_LENGTHS, ACTIONS, COLOURS, REST_POSE, make_synthetic
@@ -21,11 +21,14 @@ __all__ = [
     "SPLIT_SCHEMES",
     "ActionDataset",
     "ActionSample",
+    "DataChoice",
     "DataError",
     "MinMaxNormalizer",
+    "choose_data",
     "compositional_split",
     "default_cache_dir",
     "fetch_clant",
+    "find_clant",
     "fit_normalizers",
     "load_clant",
     "load_dataset",

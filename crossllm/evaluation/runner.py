@@ -17,7 +17,7 @@ from tqdm.auto import tqdm
 
 from crossllm.training.checkpoint import load_trainable_state, read_meta
 from crossllm.configuration.config import RunConfig
-from crossllm.data import DataError, load_dataset, resolve_data_root
+from crossllm.data import choose_data, load_dataset
 from crossllm.model.factory import load_checkpoint
 from crossllm.evaluation.checkpoints import find_checkpoints, run_config_of, same_model, training_info
 from crossllm.evaluation.common import EvaluationError, joint_range, parse_split, select_indices
@@ -173,14 +173,11 @@ def evaluate(model, dataset, run_cfg=None, split: str = "test", signals: list[st
 
 def load_eval_dataset(run_cfg, data: str | None):
     """--data, else the training run's data source (with its split scheme and seed)."""
-    source = data if data is not None else run_cfg.data.source
-    if source == "auto":  # as in training: CLANT where it can be found, else the synthetic set
-        try:
-            source = str(resolve_data_root(None))
-        except DataError:
-            warnings.warn("CLANT not found ($CROSSLLM_DATA, cache): using the synthetic data set", stacklevel=2)
-            source = "synthetic"
-    return load_dataset(source, split_scheme=run_cfg.data.split_scheme, seed=run_cfg.data.synthetic_seed)
+    # "auto" as in training: CLANT where it can be found, else the synthetic set
+    chosen = choose_data(data if data is not None else run_cfg.data.source)
+    if chosen.fell_back:
+        warnings.warn(f"{chosen.reason}: using the synthetic data set", stacklevel=2)
+    return load_dataset(chosen.source, split_scheme=run_cfg.data.split_scheme, seed=run_cfg.data.synthetic_seed)
 
 
 def evaluate_command(checkpoint, data=None, split="test", signals=None, robustness=False, patterns=None,

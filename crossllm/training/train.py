@@ -25,7 +25,7 @@ from .cache import LowerCache
 from .checkpoint import (load_trainable_state, read_meta, restore_training_state, save_checkpoint, training_state,
                          valid_checkpoints)
 from ..configuration.config import RunConfig, from_dict, to_dict
-from ..data import DataError, fit_normalizers, load_dataset, resolve_data_root
+from ..data import choose_data, fit_normalizers, load_dataset
 from ..evaluation.diagnostics import ActionProbe
 from ..errors import CheckpointError, ConfigError, CrossLLMError
 from ..model.factory import build_model
@@ -54,14 +54,10 @@ def build(cfg: RunConfig, dataset=None, model=None):
     except KeyError as e:
         raise ConfigError(f"task.name: {e.args[0]}") from None
     if dataset is None:
-        source = cfg.data.source
-        if source == "auto":  # CLANT where it can be found, else the synthetic set
-            try:
-                source = str(resolve_data_root(None))
-            except DataError:
-                warnings.warn("CLANT not found ($CROSSLLM_DATA, cache): using the synthetic data set", stacklevel=2)
-                source = "synthetic"
-        dataset = load_dataset(source, split_scheme=cfg.data.split_scheme, seed=cfg.data.synthetic_seed)
+        chosen = choose_data(cfg.data.source)  # "auto": CLANT where it can be found, else the synthetic set
+        if chosen.fell_back:
+            warnings.warn(f"{chosen.reason}: using the synthetic data set", stacklevel=2)
+        dataset = load_dataset(chosen.source, split_scheme=cfg.data.split_scheme, seed=cfg.data.synthetic_seed)
     # the scene protocol's horizon: the longest training action (before the model is built:
     # the policy head has one query per step), so checkpoints carry it
     longest = min(max(len(s.joints) for s in dataset.split("train")), cfg.model.action.max_steps)
