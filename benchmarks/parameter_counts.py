@@ -24,7 +24,7 @@ def main() -> None:
     c, a = CMTConfig(), ActionConfig()
     cmt = CrossmodalTransformer(args.hidden, 2 * a.hidden, c.width, c.layers, c.heads, c.ff, c.dropout)
     enc = ActionEncoder(a.vision_dim + a.joint_dim, a.hidden, a.encoder_layers)
-    dec = ActionDecoder(cmt.width, a.vision_dim, a.joint_dim, a.hidden, a.decoder_layers)
+    dec = ActionDecoder(cmt.width, a.vision_dim, a.joint_dim, a.hidden, a.lstm_decoder_layers())
     rows = [
         ("CMT, all", count(cmt)),
         ("  residual W (the paper's 'initial_lang', not in its CMT count)", count(cmt.residual)),

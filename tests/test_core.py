@@ -140,7 +140,7 @@ def test_parameter_counts_at_paper_settings():
 
     Ours: the CMT has one more LayerNorm (each modality its own: +1,024) and the action
     decoder's initial-state projection (+525,312) is counted with the action model; the
-    residual W (262,656) is counted with the CMT. See docs/parameters.md."""
+    residual W (262,656) is counted with the CMT. See docs/architecture.md."""
     from crossllm.action.lstm import ActionDecoder, ActionEncoder
     from crossllm.model.cmt import CrossmodalTransformer
 

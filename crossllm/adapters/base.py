@@ -30,7 +30,7 @@ PACK_TOKENS = 1024
 ADAPTERS: Registry[type["SplitAdapter"]] = Registry(
     "model family",
     "To add one, write a SplitAdapter subclass in crossllm/adapters/<family>.py and decorate it with "
-    "@register_adapter('<model_type>') (see README, 'Adding a model family').",
+    "@register_adapter('<model_type>') (see docs/extending.md, 'A model family').",
 )
 
 

@@ -90,7 +90,7 @@ class TaskConfig:
     # describe's action-decoder target: "hold" the final pose (PTAE), or "trajectory": the
     # demonstrated trajectory from the recorded vision, as in repeat action. Describe then also
     # trains the decoder on whole trajectories, which are otherwise only execute's and repeat
-    # action's steps (docs/recipe.md, "Execute precision")
+    # action's steps (docs/recipe.md, "task.describe_action")
     describe_action: str = "hold"
     protocol: str = "scene"  # PROTOCOLS
     # share of execute's training steps that also train its empty text (EOS only, through the

@@ -23,7 +23,7 @@ class MethodSpec:
 
 METHODS: Registry[MethodSpec] = Registry(
     "method", "To add one, write crossllm/methods/<name>/ (a ModelConfig subclass, a CrossModel subclass) "
-              "and call register_method(name, config_cls, model_cls) there (see README, 'Adding a method').",
+              "and call register_method(name, config_cls, model_cls) there (see docs/extending.md, 'A method').",
     builtins="crossllm.methods")
 
 

@@ -3,7 +3,7 @@
 # translate through the CMT. Each setting's measurement: docs/recipe.md.
 model:
   cmt:
-    null_baseline: true  # translate's at-rest input leaves the LLM itself (docs/recipe.md, "Null baseline")
+    null_baseline: true  # translate's at-rest input leaves the LLM itself (docs/recipe.md, "cmt.null_baseline")
     residual_init: random  # full-rank gradients into the CMT from step 1
     dropout: 0.0  # PTAE's 0.25 buries the observed motion in noise
 data:
@@ -15,7 +15,7 @@ task:
   # execute's policy head needs the most steps; the others keep their share
   signals: {translate: 0.02, describe: 0.16, execute: 0.73, repeat_action: 0.05, repeat_language: 0.04}
   describe_action: trajectory  # describe also trains the decoder on whole trajectories
-  phrasing_share: 0.3  # execute's commands in other phrasings ("Rephrased commands")
+  phrasing_share: 0.3  # execute's commands in other phrasings (docs/recipe.md, "task.phrasing_share")
 train:
   max_steps: 2500
   batch_size: 16
