@@ -1,11 +1,8 @@
 # The full baseline comparison on SmolLM2-135M-Instruct (offline), in the recorded protocol
-# (PTAE's inputs, where docs/baselines.md measured it): every method trains the SmolLM2
-# recipe's budget of before the scene protocol (600 steps of batch 16, about 9 epochs of CLANT) with its
-# recipe and the same seed, then is evaluated on 64 test samples per signal (evenly spaced)
-# with the 9 robustness patterns. Measured on 2 CPU cores (docs/baselines.md, 600 steps):
-# early fusion's median step is 1.7x the CMT's (2.74 s against 1.60 s); training took 2,342 s
-# (early fusion) and 1,249 s (CMT + LoRA), each evaluation 140-230 s. It resumes: run the same
-# command again after a stop. configs/compare-quick.yaml is the minutes version.
+# (PTAE's inputs and LSTM decoder, where the comparison was measured: docs/baselines.md).
+# Every method trains the same budget (run.train below) with the same seed, then is evaluated
+# on the same evenly spaced test samples with the 9 robustness patterns. It resumes: run the
+# same command again after a stop. configs/compare-quick.yaml is the minutes version.
 methods: [cmt, lora-early-fusion, cmt-lora]
 run:
   model:

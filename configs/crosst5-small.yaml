@@ -1,12 +1,12 @@
 # The CrossT5 paper's run (Caesar et al. 2024), its protocol and settings: t5-small split at
 # the encoder/decoder boundary, PTAE's step-wise LSTM decoder given the recorded vision of every
-# step (task.protocol: recorded), mixed loss, lr 1e-5, batch 64, 10,000 epochs. Needs the hub
-# (or a cached t5-small) and, realistically, a GPU. Execute from the scene: configs built on
-# the recipe (base: recipe).
+# step (task.protocol: recorded), and the paper's loss, learning rate, batch and epochs below.
+# Needs the hub (or a cached t5-small) and, realistically, a GPU. Execute from the scene: the
+# configs built on the recipe (base: recipe).
 model:
   llm: t5-small
   split: null            # null = the boundary (after the final encoder norm)
-  action: {decoder: lstm}  # the paper's decoder (docs/recipe.md, "The paper's protocol")
+  action: {decoder: lstm}  # the paper's decoder (docs/recipe.md, "model.action.decoder")
   cmt: {layers: 1, heads: 4, ff: 1024, dropout: 0.25, residual_init: random}
 data:
   normalization: train+test   # as the paper did; this leaks test data into the scaling

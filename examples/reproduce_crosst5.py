@@ -3,9 +3,8 @@
     python examples/reproduce_crosst5.py                          # needs t5-small (hub or cache) and a GPU
     CROSSLLM_EXAMPLE_TINY=1 python examples/reproduce_crosst5.py  # seconds: tiny random T5, synthetic data
 
-configs/crosst5-small.yaml holds the paper's settings (mixed loss, lr 1e-5, batch 64, 10,000
-epochs, random residual init, min/max scaling over train+test as the original code did). The
-evaluation prints the paper's headline numbers: description accuracy and BLEU-2 (Table 2), action
+configs/crosst5-small.yaml holds the paper's settings and protocol (its comments say which
+differ from the recipe). The evaluation prints the paper's headline numbers: description accuracy and BLEU-2 (Table 2), action
 NRMSE, translation retention, and success under the nine rephrased commands (Table 3).
 """
 from __future__ import annotations
@@ -25,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def main() -> None:
     overrides = (tiny_overrides("t5") + ["model.split=null"]) if TINY else []  # null: at the encoder output
     cfg = load_config(ROOT / "configs" / "crosst5-small.yaml", overrides)
-    train(cfg, resume=not TINY, progress=not TINY)  # resume: a 5-day run survives restarts
+    train(cfg, resume=not TINY, progress=not TINY)  # resume: a run of days survives restarts
 
     # Every saved checkpoint is evaluated (curves over training, like the paper's Fig. 6/7).
     out = evaluate_command(str(cfg.out), split="test", robustness=True, limit=4 if TINY else None,

@@ -1,4 +1,4 @@
-# UNTESTED (needs GPUs; see docs/scaling.md "What is not tested"). FSDP2 sharding of the
+# UNTESTED (needs GPUs; see docs/scaling.md, "FSDP and DeepSpeed: untested"). FSDP2 sharding of the
 # frozen LLM across GPUs, for base models too large to copy onto every GPU. Wrap the
 # family's block class: T5Block (t5, mt5), LlamaDecoderLayer (llama, SmolLM2), Qwen2DecoderLayer,
 # MistralDecoderLayer, GPT2Block, BartEncoderLayer,BartDecoderLayer (bart).
