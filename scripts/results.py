@@ -137,7 +137,19 @@ def render_commands(args: list[str], results: Path) -> str:
     return "```bash\n" + "\n".join(commands) + "\n```"
 
 
-RENDERERS = {"table": render_table, "training": render_training, "words": render_words,
+def render_benchmark(args: list[str], results: Path) -> str:
+    """The table a benchmark script wrote (its JSON's ``table``: columns and rows)."""
+    names, _ = _options(args)
+    (name,) = names
+    table = source(name, results).get("table")
+    if not table:
+        raise SourceError(f"results/{name}.json has no 'table' (is it a benchmark's output?)")
+    lines = ["| " + " | ".join(table["columns"]) + " |", "|---|" + "---:|" * (len(table["columns"]) - 1)]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in table["rows"]]
+    return "\n".join(lines)
+
+
+RENDERERS = {"table": render_table, "benchmark": render_benchmark, "training": render_training, "words": render_words,
              "commands": render_commands}
 
 
