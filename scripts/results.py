@@ -81,7 +81,7 @@ def _options(args: list[str]) -> tuple[list[str], dict[str, str]]:
 
 def render_table(args: list[str], results: Path) -> str:
     """One column per source, a mean and spread column where there are several.
-    ``rows=key,key`` picks rows (crossllm/evaluation/headline.py), ``labels=seed_0,seed_1`` names columns."""
+    ``rows=key,key`` picks rows (crossllm/evaluation/headline.py), ``labels=seed_0,seed_1`` names columns, ``stats=off`` leaves out the mean and spread."""
     names, opts = _options(args)
     runs = [source(n, results)["metrics"] for n in names]
     rows = [ROW_KEYS[k] for k in opts["rows"].split(",")] if "rows" in opts else ROWS
@@ -89,7 +89,7 @@ def render_table(args: list[str], results: Path) -> str:
     labels = opts["labels"].replace("_", " ").split(",") if "labels" in opts else names
     if len(labels) != len(names):
         raise SourceError(f"labels= names {len(labels)} columns for {len(names)} sources")
-    many = len(runs) > 1
+    many = len(runs) > 1 and opts.get("stats", "on") != "off"  # seeds get a mean, a comparison not
     head = "| figure | " + " | ".join(labels) + (" | mean | spread |" if many else " |")
     lines = [head, "|---|" + "---:|" * (len(runs) + 2 * many)]
     for row in rows:
