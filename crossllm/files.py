@@ -28,10 +28,12 @@ def sha256_file(path: str | os.PathLike) -> str:
 
 
 def write_atomic_dir(final: str | os.PathLike, write: Callable[[Path], None], *,
-                     unlisted: Iterable[str] = ()) -> Path:
+                     unlisted: Iterable[str] = (), replace: bool = True) -> Path:
     """Call ``write(tmpdir)``, list every file it wrote in ``tmpdir/manifest.json`` (size and
     SHA-256; ``unlisted``: paths relative to the directory left out, e.g. documentation that
-    may change later), then move tmpdir into place, replacing ``final``."""
+    may change later), then move tmpdir into place, replacing ``final``. With ``replace=False``
+    (a cache whose path names its content) a ``final`` that exists is kept and tmpdir dropped:
+    another process may be reading it."""
     final = Path(final)
     skip = {Path(p) for p in unlisted}
     final.parent.mkdir(parents=True, exist_ok=True)
@@ -45,6 +47,9 @@ def write_atomic_dir(final: str | os.PathLike, write: Callable[[Path], None], *,
         for p in [*files, tmp / MANIFEST_NAME]:
             with open(p, "rb") as f:
                 os.fsync(f.fileno())
+        if final.exists() and not replace:
+            shutil.rmtree(tmp, ignore_errors=True)
+            return final
         old = None
         if final.exists():
             old = final.with_name(f".{final.name}.old-{os.getpid()}")

@@ -33,6 +33,18 @@ torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
 
 REPO = Path(__file__).resolve().parents[1]
 
+# The suite runs on two workers (pyproject.toml: -n 2 --dist loadfile, a file per worker, in
+# this order). The files that train or load a real LLM go first, so that the two longest
+# start at once and the short ones fill in behind them; the rest keep their collection order.
+LONG_FILES = ["test_learning.py", "test_gemma_real.py", "test_smollm2_real.py", "test_distributed.py",
+              "test_resume.py", "test_generality.py", "test_examples.py", "test_train.py", "test_scene.py",
+              "test_cli.py", "test_eval.py", "test_methods.py"]
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(LONG_FILES)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(LONG_FILES)))  # stable: order within a file kept
+
 
 def clant_root() -> Path | None:
     env = os.environ.get("CROSSLLM_DATA")

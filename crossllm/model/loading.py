@@ -233,7 +233,8 @@ def _keep_converted(directory: Path, model, tokenizer) -> None:
         (tmp / CONVERTED_MARK).write_text(json.dumps({"from_gguf": True}), encoding="utf-8")
 
     try:
-        write_atomic_dir(directory, write)
+        # two processes may convert at once (test workers, DDP ranks): the first one's copy stays
+        write_atomic_dir(directory, write, replace=False)
     except OSError:
         pass
 
