@@ -35,6 +35,15 @@ def _canonical_verb_patterns(m: dict) -> list[float]:
     return [100 * p["successful"] for k, p in _patterns(m).items() if "{Alt}" not in k]
 
 
+def pct(signal: str, *path: str) -> Callable[[dict], float]:
+    """A share in the test split's metrics of ``signal``, as a percentage."""
+    return lambda m: 100 * get(m, signal, "test", *path)
+
+
+def raw(signal: str, *path: str) -> Callable[[dict], float]:
+    return lambda m: get(m, signal, "test", *path)
+
+
 @dataclass(frozen=True)
 class Row:
     key: str  # a short name that render blocks select rows by
@@ -45,28 +54,23 @@ class Row:
 
 ROWS = [
     Row("describe", "describe, any variant (%)",
-        lambda m: 100 * get(m, "describe", "test", "language", "sentence_accuracy_any_variant")),
+        pct("describe", "language", "sentence_accuracy_any_variant")),
     Row("describe_canonical", "describe, the canonical sentence (%)",
-        lambda m: 100 * get(m, "describe", "test", "language", "sentence_accuracy")),
+        pct("describe", "language", "sentence_accuracy")),
     Row("describe_sensitivity", "describe action sensitivity (%)",
-        lambda m: 100 * get(m, "describe", "test", "sensitivity", "action_sensitivity")),
+        pct("describe", "sensitivity", "action_sensitivity")),
     Row("translate_identical", "translate identical to the frozen LLM's own output (%)",
-        lambda m: 100 * get(m, "translate_retention", "test", "crossmodel_vs_unsplit", "exact_match")),
-    Row("execute_action", "execute: the commanded cube's action (%)",
-        lambda m: 100 * get(m, "execute", "test", "judge", "action_ok")),
-    Row("execute_successful", "execute successful (%)",
-        lambda m: 100 * get(m, "execute", "test", "judge", "successful")),
-    Row("execute_perfect", "execute perfect (%)",
-        lambda m: 100 * get(m, "execute", "test", "judge", "perfect")),
+        pct("translate_retention", "crossmodel_vs_unsplit", "exact_match")),
+    Row("execute_action", "execute: the commanded cube's action (%)", pct("execute", "judge", "action_ok")),
+    Row("execute_successful", "execute successful (%)", pct("execute", "judge", "successful")),
+    Row("execute_perfect", "execute perfect (%)", pct("execute", "judge", "perfect")),
     Row("command_following", "execute command following, another cube of the scene (%)",
-        lambda m: 100 * get(m, "execute", "test", "sensitivity", "command_following")),
-    Row("execute_nrmse", "execute NRMSE (%)", lambda m: get(m, "execute", "test", "action", "nrmse"), 2),
-    Row("repeat_action", "repeat action successful (%)",
-        lambda m: 100 * get(m, "repeat_action", "test", "judge", "successful")),
-    Row("repeat_action_nrmse", "repeat action NRMSE (%)",
-        lambda m: get(m, "repeat_action", "test", "action", "nrmse"), 2),
+        pct("execute", "sensitivity", "command_following")),
+    Row("execute_nrmse", "execute NRMSE (%)", raw("execute", "action", "nrmse"), 2),
+    Row("repeat_action", "repeat action successful (%)", pct("repeat_action", "judge", "successful")),
+    Row("repeat_action_nrmse", "repeat action NRMSE (%)", raw("repeat_action", "action", "nrmse"), 2),
     Row("repeat_language", "repeat language, exact (%)",
-        lambda m: 100 * get(m, "repeat_language", "test", "language", "sentence_accuracy")),
+        pct("repeat_language", "language", "sentence_accuracy")),
     Row("phrasings_mean", "the 9 phrasings: successful, mean (%)",
         lambda m: float(np.mean([100 * p["successful"] for p in _patterns(m).values()]))),
     Row("phrasings_loss", "the 9 phrasings: worst loss of success against the canonical command (points)",
