@@ -113,6 +113,7 @@ def test_the_recorded_actions_do_what_the_calibration_says(sim, refs):
     assert passing == _calibrated_passing(), report.format_table()
     assert len(passing) >= 10, report.format_table()
     assert all(v.perfect for v in report.verdicts if v.successful)
+    assert {c for c, row in table.items() if row["reference_ok"]} == passing
 
 
 @pytest.mark.xfail(reason="the aim: 2 of 12 recordings (PULL-L, PULL-R) still fail in the primitive-hand scene "
@@ -151,9 +152,13 @@ def test_the_cube_moved_elsewhere_makes_the_recording_fail(sim, refs):
     assert not verdict_of(replay, "PUSH-M", constants).successful
 
 
-@pytest.mark.parametrize("code", ["PUSH-R", "PULL-M", "SLIDE-L-R"])
+@pytest.mark.parametrize("code", ["PULL-M", "PUSH-M", "PUSH-R", "SLIDE-L-L", "SLIDE-L-R",
+                                  "SLIDE-M-L", "SLIDE-M-R", "SLIDE-R-L", "SLIDE-R-R"])
 def test_half_the_motion_is_not_perfect(sim, refs, code):
-    """The recording scaled to half its motion about the rest pose it starts from."""
+    """The recording scaled to half its motion about the rest pose it starts from. (Every action
+    whose recording passes except PUSH-L: halving its joint angles about the rest pose gives a
+    different, more central stroke that pushes the cube 6.4 cm, further than the recording's
+    5.0 cm, which hits it off-centre.)"""
     traj = refs[code]
     half = traj[0] + 0.5 * (traj - traj[0])
     verdict = judge_physics([half], [code], sim=sim).verdicts[0]

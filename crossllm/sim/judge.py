@@ -84,6 +84,9 @@ class PhysicsVerdict:
     moved: dict[str, tuple[float, float]]  # position -> (dx, dy) of every cube (m)
     touched: dict[str, bool]    # position -> robot contact
     colours: dict[str, str] = field(default_factory=dict)  # position -> colour, when known
+    # The action's own recording moves its cube at least min_move here; where it does not
+    # (PULL-L, PULL-R in the current scene), this action's verdicts say little.
+    reference_ok: bool = True
 
 
 @dataclass
@@ -107,7 +110,8 @@ class PhysicsReport:
             table[code] = {"n": len(vs),
                            "successful": float(np.mean([v.successful for v in vs])),
                            "perfect": float(np.mean([v.perfect for v in vs])),
-                           "mean_move": float(np.mean([v.move for v in vs]))}
+                           "mean_move": float(np.mean([v.move for v in vs])),
+                           "reference_ok": all(v.reference_ok for v in vs)}
         return table
 
     def metrics(self) -> dict:
@@ -118,8 +122,9 @@ class PhysicsReport:
     def format_table(self) -> str:
         lines = [f"{'action':<10} {'n':>4} {'success':>8} {'perfect':>8} {'move cm':>8}"]
         for code, row in self.per_action().items():
+            flag = "" if row["reference_ok"] else "  (its recording fails here too)"
             lines.append(f"{code:<10} {row['n']:>4d} {row['successful']:>8.2f} "
-                         f"{row['perfect']:>8.2f} {100 * row['mean_move']:>8.2f}")
+                         f"{row['perfect']:>8.2f} {100 * row['mean_move']:>8.2f}{flag}")
         lines.append(f"{'all':<10} {len(self.verdicts):>4d} {self.successful_rate:>8.2f} "
                      f"{self.perfect_rate:>8.2f}")
         return "\n".join(lines)
@@ -218,7 +223,8 @@ def verdict_of(replay: Replay, action: str, constants: JudgeConstants,
         reference_move=reference,
         moved={p: (float(dxy[j, 0]), float(dxy[j, 1])) for j, p in enumerate(POSITIONS)},
         touched={p: bool(replay.touched[j]) for j, p in enumerate(POSITIONS)},
-        colours=dict(zip(POSITIONS, colours)) if colours is not None else {})
+        colours=dict(zip(POSITIONS, colours)) if colours is not None else {},
+        reference_ok=bool(reference >= constants.min_move))
 
 
 def judge_physics(trajectories: Sequence[np.ndarray], samples: Sequence,

@@ -58,9 +58,9 @@ LINK_RADII: dict[str, float] = {
 }
 PALM_PAD = 0.01  # palm box = bounding box of its origin and finger bases, plus 1 cm each side
 
-# Physics. Physics step 2 ms (implicitfast integrator); the recorded frames are played at
-# CONTROL_HZ: one CLANT step every 1/STEP_HZ s, setpoints linearly interpolated between frames
-# and updated every physics step (see crossllm/sim/judge.py).
+# Physics step 2 ms (implicitfast integrator). The replay (crossllm/sim/judge.py) plays one
+# CLANT frame every STEP_S = 0.1 s, setpoints linearly interpolated between frames and sent to
+# the servos every physics step.
 TIMESTEP = 0.002
 # Position servo per joint: kp (N m / rad), critically damped, torque limited to the URDF
 # effort (30); joint armature (reflected rotor inertia of NICO's geared servos) keeps the tiny
