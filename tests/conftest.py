@@ -38,7 +38,7 @@ REPO = Path(__file__).resolve().parents[1]
 # start at once and the short ones fill in behind them; the rest keep their collection order.
 LONG_FILES = ["test_learning.py", "test_gemma_real.py", "test_smollm2_real.py", "test_distributed.py",
               "test_resume.py", "test_generality.py", "test_examples.py", "test_train.py", "test_scene.py",
-              "test_cli.py", "test_eval.py", "test_methods.py"]
+              "test_cli.py", "test_eval.py", "test_methods.py", "test_physics.py"]
 
 
 def pytest_collection_modifyitems(config, items):
