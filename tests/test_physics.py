@@ -117,7 +117,7 @@ def test_the_recorded_actions_do_what_the_calibration_says(sim, refs):
 
 
 @pytest.mark.xfail(reason="the aim: 2 of 12 recordings (PULL-L, PULL-R) still fail in the primitive-hand scene "
-                          "(see calibration.json's recorded_successful)", strict=False)
+                          "(see calibration.json's recorded_successful); strict: it must be noticed when it passes", strict=True)
 def test_every_recorded_action_is_successful(sim, refs):
     report = judge_physics(list(refs.values()), list(refs), sim=sim)
     assert report.successful_rate == 1.0, report.format_table()
