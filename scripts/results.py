@@ -138,14 +138,17 @@ def render_commands(args: list[str], results: Path) -> str:
 
 
 def render_benchmark(args: list[str], results: Path) -> str:
-    """The table a benchmark script wrote (its JSON's ``table``: columns and rows)."""
-    names, _ = _options(args)
+    """The table a benchmark script wrote (its JSON's ``table``: columns and rows); ``rows=a,b``
+    keeps the rows whose first cell is one of these."""
+    names, opts = _options(args)
     (name,) = names
     table = source(name, results).get("table")
     if not table:
         raise SourceError(f"results/{name}.json has no 'table' (is it a benchmark's output?)")
     lines = ["| " + " | ".join(table["columns"]) + " |", "|---|" + "---:|" * (len(table["columns"]) - 1)]
-    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in table["rows"]]
+    keep = set(opts["rows"].split(",")) if "rows" in opts else None
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in table["rows"]
+              if keep is None or str(row[0]) in keep]
     return "\n".join(lines)
 
 
