@@ -23,6 +23,8 @@ import re
 import sys
 from pathlib import Path
 
+import yaml
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "benchmarks")]
 
@@ -56,7 +58,7 @@ def collect(run: Path, name: str, commands: list[str], results: Path = RESULTS) 
         for key, v in json.loads(f.read_text()).items():
             if metrics.get(key) is None:
                 metrics[key] = v
-    config = json.loads(json.dumps(__import__("yaml").safe_load((run / "config.yaml").read_text())))
+    config = yaml.safe_load((run / "config.yaml").read_text())
     times = step_times(run / "metrics.jsonl")
     times.pop("log", None)
     out = {"name": name, "commands": commands,

@@ -27,13 +27,15 @@ derives them by replaying the 12 recorded trajectories here).
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from crossllm.sim.scene import (CALIBRATION_FILE, POSITIONS, TIMESTEP, SceneConstants,
+from crossllm.data.types import POSITIONS
+from crossllm.sim.scene import (CALIBRATION_FILE, TIMESTEP, SceneConstants,
                                 SceneIndex, build_model, mujoco)
 
 STEP_S = 0.1          # seconds per CLANT frame (10 Hz)
@@ -235,8 +237,6 @@ def judge_physics(trajectories: Sequence[np.ndarray], samples: Sequence,
     ``samples``: CLANT ``ActionSample`` objects (their ``action`` is the commanded action code
     and ``arrangement`` names the cubes' colours) or plain action codes ("PUSH-L").
     """
-    import time
-
     if len(trajectories) != len(samples):
         raise ValueError(f"{len(trajectories)} trajectories but {len(samples)} samples")
     sim = sim or PhysicsSim()

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from crossllm.data.types import POSITIONS
 from crossllm.evaluation.kinematics import ARM_JOINT_NAMES, default_urdf_path
 
 try:  # the physics judge is optional: everything else in crossllm works without MuJoCo
@@ -43,7 +44,6 @@ try:  # the physics judge is optional: everything else in crossllm works without
 except ImportError as exc:  # pragma: no cover - exercised only without mujoco
     raise ImportError("crossllm.sim needs MuJoCo: pip install mujoco") from exc
 
-POSITIONS = ("L", "M", "R")
 # The 10 actuated joints in CLANT column order (right arm, then left arm), wrist_x excluded.
 ACTUATED_JOINTS: tuple[str, ...] = ARM_JOINT_NAMES["right"][:5] + ARM_JOINT_NAMES["left"][:5]
 ARM_ROOT_JOINTS = ("r_shoulder_z", "l_shoulder_z")
