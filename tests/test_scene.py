@@ -265,7 +265,7 @@ def test_auxiliary_labels_train_their_heads_and_a_switch_turns_them_off(tiny_dir
     dataset, model, task = build(cfg, dataset=make_synthetic(n_arrangements=4))
     train = dataset.split("train")
     batch = task.batch("execute", "train", list(range(6)), torch.Generator().manual_seed(0))
-    assert batch.labels["moved"].tolist() == [train[i].position_index for i in range(6)]
+    assert batch.labels["target"].tolist() == [train[i].position_index for i in range(6)]
     assert batch.labels["arrangement"].shape == (6, 3)
     assert task.batch("translate", "train", [0, 1], None).labels is None
     from crossllm.training.train import shard_batch
@@ -273,15 +273,18 @@ def test_auxiliary_labels_train_their_heads_and_a_switch_turns_them_off(tiny_dir
     half = shard_batch(batch, 1, 2)  # a DDP rank keeps its rows of every label too
     assert all(torch.equal(half.labels[k], batch.labels[k][1::2]) for k in batch.labels)
     total, logs = task.loss(batch)
-    assert {"verb", "moved", "arrangement"} <= set(logs) and float(total.detach()) > logs["action"]
+    assert {"verb", "target", "arrangement"} <= set(logs) and float(total.detach()) > logs["action"]
     total.backward()
     assert model.action_decoder.auxiliary["verb"].proj.weight.grad.abs().sum() > 0
+    pointer = model.action_decoder.auxiliary["arrangement"]  # the per-object label's reader and pointer
+    assert pointer.reader.weight.grad.abs().sum() > 0 and pointer.key.weight.grad.abs().sum() > 0
+    assert model.action_decoder.scene is None  # the flat scene reading is gone
     # a checkpoint keeps the heads (training resumes with them); inference never reads them
     model.eval()
     s = dataset.split("test")[0]
     want = model.execute(["push red"], [(s.joints[0], s.vision[0])])[0]
     loaded = CrossModel.from_pretrained(str(model.save_pretrained(tmp_path / "ckpt")))
-    assert set(loaded.action_decoder.auxiliary) == {"verb", "moved", "arrangement"}
+    assert set(loaded.action_decoder.auxiliary) == {"verb", "arrangement"}  # the pointer is the target's head
     np.testing.assert_allclose(loaded.execute(["push red"], [(s.joints[0], s.vision[0])])[0], want, atol=1e-5)
 
     off = load_config(None, [f"model.llm={tiny_dir('llama')}", "data.source=synthetic", "task.auxiliary_labels=false"])

@@ -14,6 +14,17 @@ Every size comes from the data: the LLM's width, the vision and joint widths, th
 Nothing in here knows a colour, a verb or a scene position. A task may add auxiliary
 classification heads on the mixed tokens' mean (:meth:`PolicyHead.add_auxiliary`), sized by
 the labels it has; inference never reads them.
+
+A label with one value per object in the scene (shape ``(k,)``: CLANT's colour at each cube
+position) changes how the scene is read: a linear reader gives each object a class
+distribution from the first frame, a pointer matches the command to those distributions
+through one key map shared by every object, and the scene enters the head as one token, a
+learned vector of the object pointed at: where it is, nothing of what it is. The label
+``target`` (which object the action is done to) supervises the pointer. Why: read as one
+flat vector, the scene teaches the head which position a colour word went with in training,
+and a (colour, position) pair that no training command named fails (compositional split:
+1 % action right). The pointer has no way to learn that prior: its key sees a colour, never
+a position, and the reader learns from its own label only (its output is detached).
 """
 from __future__ import annotations
 
@@ -24,6 +35,9 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 AUXILIARY_PREFIX = "auxiliary."
+# the label that says which of the scene's objects a sample's action is done to (shape (),
+# one class per object): with a per-object label it supervises the object pointer
+TARGET = "target"
 
 
 class _AuxiliaryHead(nn.Module):
@@ -38,6 +52,35 @@ class _AuxiliaryHead(nn.Module):
 
     def forward(self, pooled: Tensor) -> Tensor:
         return self.proj(pooled).view(len(pooled), *self.shape, self.classes)
+
+
+class _ObjectPointer(nn.Module):
+    """The scene as the one object the command names. A linear reader of the first frame's
+    vision gives each of ``objects`` objects a distribution over ``classes`` (trained by the
+    per-object label only: its output is detached here); one key map shared by every object
+    turns each distribution into a key; the command's pooled tokens give the query; the
+    softmax over objects weighs learned slot vectors, which say where the object is and
+    nothing of what it is. ``spec`` keeps the sizes in the checkpoint, as :class:`_AuxiliaryHead`'s."""
+
+    def __init__(self, vision_dim: int, width: int, objects: int, classes: int):
+        super().__init__()
+        self.shape, self.classes = (objects,), classes
+        self.register_buffer("spec", torch.tensor([classes, objects], dtype=torch.long))
+        self.reader = nn.Linear(max(vision_dim, 1), objects * classes)
+        self.key = nn.Linear(classes, width)
+        self.query = nn.Linear(width, width)
+        self.slots = nn.Parameter(torch.randn(objects, width))
+
+    def forward(self, vision0: Tensor, words: Tensor, mask: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """(B, V), words (B, L, width) with mask (B, L) (the command's tokens and the observed
+        motion's, which name the object) -> (reader logits (B, objects, classes), pointer
+        logits (B, objects), the pointed object's token (B, 1, width))."""
+        logits = self.reader(vision0).view(len(vision0), *self.shape, self.classes)
+        keys = self.key(torch.softmax(logits.detach().float(), -1).to(words.dtype))
+        w = mask.unsqueeze(-1).to(words.dtype)
+        query = self.query((words * w).sum(1) / w.sum(1).clamp(min=1))
+        score = torch.einsum("bw,bkw->bk", query, keys) / keys.shape[-1] ** 0.5
+        return logits, score, (torch.softmax(score, -1) @ self.slots)[:, None]
 
 
 class PolicyHead(nn.Module):
@@ -83,43 +126,70 @@ class PolicyHead(nn.Module):
     def add_auxiliary(self, name: str, shape: tuple[int, ...], classes: int) -> None:
         """A classification head for a label of ``shape`` per sample (``()`` or ``(k,)``) with
         ``classes`` values, read from the mixed tokens' mean."""
-        if name not in self.auxiliary:  # its first weights from its name: not from what ran before
-            with torch.random.fork_rng(devices=[]):
-                torch.manual_seed(zlib.crc32(name.encode()))
-                self.auxiliary[name] = _AuxiliaryHead(self.width, shape, classes).to(self.out.weight.device)
+        if name in self.auxiliary or (name == TARGET and self._pointer() is not None):
+            return  # with a pointer, the pointer's logits are the target's
+        if len(shape) == 1 and self._pointer() is not None:
+            raise ValueError(f"auxiliary label {name!r}: the scene is read as objects by one per-object "
+                             "label already; a task may give one label of shape (k,)")
+        with torch.random.fork_rng(devices=[]):  # its first weights from its name: not from what ran before
+            torch.manual_seed(zlib.crc32(name.encode()))
+            if len(shape) == 1:  # one value per thing in the scene: the scene becomes object tokens
+                head = _ObjectPointer(self.scene.in_features, self.width, shape[0], classes)
+                self.scene = None  # the flat reading is what does not compose (module docstring)
+                if TARGET in self.auxiliary:
+                    del self.auxiliary[TARGET]
+            else:
+                head = _AuxiliaryHead(self.width, shape, classes)
+            self.auxiliary[name] = head.to(self.out.weight.device)
 
     def add_auxiliary_from_state(self, state: dict[str, Tensor], prefix: str) -> None:
         """Rebuild the auxiliary heads a saved state (keys under ``prefix``) holds."""
         head = prefix + AUXILIARY_PREFIX
         for key, spec in state.items():
             if key.startswith(head) and key.endswith(".spec"):
-                classes, *shape = (int(v) for v in spec.tolist())
+                classes, *shape = (int(v) for v in spec.tolist())  # both kinds: [classes, *shape]
                 self.add_auxiliary(key[len(head):-len(".spec")], tuple(shape), classes)
 
+    def _pointer(self) -> tuple[str, _ObjectPointer] | None:
+        return next(((n, h) for n, h in self.auxiliary.items() if isinstance(h, _ObjectPointer)), None)
+
+    def _scene(self, vision0: Tensor, words: Tensor, mask: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
+        """The scene tokens (B, S, width) and, with an object pointer, its logits and its reader's."""
+        if (pointer := self._pointer()) is None:
+            return self.scene(vision0).view(len(vision0), self.scene_tokens, self.width) + self.kind[1:-2], {}
+        name, head = pointer
+        logits, score, token = head(vision0, words, mask)
+        return token + self.kind[1], {name: logits, TARGET: score}
+
     def memory(self, command: Tensor, command_mask: Tensor, first_joints: Tensor, vision0: Tensor,
-               context: Tensor | None = None, context_mask: Tensor | None = None) -> tuple[Tensor, Tensor]:
+               context: Tensor | None = None, context_mask: Tensor | None = None
+               ) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
+        """The mixed conditioning tokens, their mask, and the object pointer's logits ({} without one)."""
         z = ((command.float() - self.command_mean) / self.command_std).to(self.words.weight.dtype)
         words = self.words(z) + self.kind[0]
         b = len(first_joints)
-        scene = self.scene(vision0.to(words.dtype)).view(b, self.scene_tokens, self.width) + self.kind[1:-2]
-        pose = (self.pose(first_joints.to(words.dtype)) + self.kind[-2])[:, None]
-        tokens = [words, scene, pose]
-        mask = [command_mask.bool(), command_mask.new_ones(b, self.scene_tokens + 1).bool()]
+        tokens, mask = [words], [command_mask.bool()]
         if self.context is not None:
             if context is None:  # no observed motion in this batch: the token is masked out
                 context, context_mask = words.new_zeros(b, self.context.in_features), None
             tokens.append((self.context(context.to(words.dtype)) + self.kind[-1])[:, None])
             seen = command_mask.new_zeros(b).bool() if context_mask is None else context_mask.bool()
             mask.append(seen[:, None])
-        return self.encoder(torch.cat(tokens, 1), src_key_padding_mask=~torch.cat(mask, 1)), torch.cat(mask, 1)
+        scene, read = self._scene(vision0.to(words.dtype), torch.cat(tokens, 1), torch.cat(mask, 1))
+        tokens += [scene, (self.pose(first_joints.to(words.dtype)) + self.kind[-2])[:, None]]
+        mask.append(command_mask.new_ones(b, scene.shape[1] + 1).bool())
+        mask = torch.cat(mask, 1)
+        return self.encoder(torch.cat(tokens, 1), src_key_padding_mask=~mask), mask, read
 
     def auxiliary_logits(self, memory: Tensor, mask: Tensor) -> dict[str, Tensor]:
-        """``{name: (B, *shape, classes)}`` for each head :meth:`add_auxiliary` made."""
-        if not len(self.auxiliary):
+        """``{name: (B, *shape, classes)}`` for each pooled head :meth:`add_auxiliary` made (the
+        object reader's logits come from :meth:`memory`)."""
+        heads = {n: h for n, h in self.auxiliary.items() if isinstance(h, _AuxiliaryHead)}
+        if not heads:
             return {}
         w = mask.unsqueeze(-1).to(memory.dtype)
         pooled = (memory * w).sum(1) / w.sum(1)
-        return {name: head(pooled) for name, head in self.auxiliary.items()}
+        return {name: head(pooled) for name, head in heads.items()}
 
     def forward(self, command: Tensor, command_mask: Tensor, first_joints: Tensor, vision0: Tensor,
                 steps: int | None = None, context: Tensor | None = None, context_mask: Tensor | None = None,
@@ -128,14 +198,14 @@ class PolicyHead(nn.Module):
         if steps > self.horizon - 1:
             raise ValueError(f"the policy head predicts {self.horizon - 1} steps after the first "
                              f"(model.action.horizon = {self.horizon}), {steps} were asked for")
-        memory, mask = self.memory(command, command_mask, first_joints, vision0, context, context_mask)
+        memory, mask, read = self.memory(command, command_mask, first_joints, vision0, context, context_mask)
         queries = self.positions[:steps].expand(len(memory), -1, -1)
         h = self.decoder(queries, memory, memory_key_padding_mask=~mask)
         joints = first_joints[:, None].to(h.dtype) + self.out(self.norm(h))
         if not self.training:  # no bound to saturate in training; the data's range at inference
             joints = joints.clamp(-1.0, 1.0)
         if return_auxiliary:
-            return joints, self.auxiliary_logits(memory, mask)
+            return joints, {**self.auxiliary_logits(memory, mask), **read}
         return joints
 
 

@@ -108,8 +108,8 @@ class TaskConfig:
     # head then reads what a verb means, not which of CLANT's two spellings it is
     paraphrase_share: float = 0.0
     paraphrases: Optional[str] = None
-    # the labels a task happens to have (CLANT: the verb, the moved cube's position, the colour
-    # at each position) train auxiliary heads of the policy head; false: trajectories alone
+    # the labels a task happens to have (CLANT: the verb, the commanded cube's position, the
+    # colour at each position) train auxiliary heads of the policy head; false: trajectories alone
     auxiliary_labels: bool = True
 
     def probabilities(self) -> dict[str, float]:

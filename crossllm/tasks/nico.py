@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import torch
 
+from ..action.policy_head import TARGET
 from .base import SignalBatch, Task, register_task
 from .phrasing import read_paraphrases, read_phrasings, rephrase
 from .signals import SIGNAL_PROMPTS, signal_action, translate_prompt
@@ -62,19 +63,19 @@ class NicoTask(Task):
             samples = [self.samples(split)[i] for i in indices]
             palette, verbs = self._vocabulary()
             batch.labels = {"verb": torch.tensor([verbs.index(s.verb) for s in samples]),
-                            "moved": torch.tensor([s.position_index for s in samples]),
+                            TARGET: torch.tensor([s.position_index for s in samples]),
                             "arrangement": torch.tensor([[palette.index(c) for c in s.arrangement] for s in samples])}
         return batch
 
     def auxiliary_labels(self) -> dict[str, tuple[tuple[int, ...], int]]:
-        """CLANT's symbolic labels, sized by the data set: the verb, the position of the moved
-        cube, the colour at each position. ``task.auxiliary_labels: false`` turns them off."""
+        """CLANT's symbolic labels, sized by the data set: the verb, the position of the cube the
+        action is done to (the policy head's ``target``), the colour at each position. ``task.auxiliary_labels: false`` turns them off."""
         if not self.cfg.task.auxiliary_labels:
             return {}
         palette, verbs = self._vocabulary()
         every = [s for split in ("train", "test") for s in self.samples(split)]
         slots = max(len(s.arrangement) for s in every)
-        return {"verb": ((), len(verbs)), "moved": ((), slots), "arrangement": ((slots,), len(palette))}
+        return {"verb": ((), len(verbs)), TARGET: ((), slots), "arrangement": ((slots,), len(palette))}
 
     def _vocabulary(self) -> tuple[list[str], list[str]]:
         """The data set's colours and verbs, sorted: the class indices of the auxiliary labels."""
