@@ -279,16 +279,31 @@ def test_auxiliary_labels_train_their_heads_and_a_switch_turns_them_off(tiny_dir
     pointer = model.action_decoder.auxiliary["arrangement"]  # the per-object label's reader and pointer
     assert pointer.reader.weight.grad.abs().sum() > 0 and pointer.key.weight.grad.abs().sum() > 0
     assert model.action_decoder.scene is None  # the flat scene reading is gone
+    describe = task.batch("describe", "train", list(range(6)), torch.Generator().manual_seed(0))
+    assert describe.labels["moved"].tolist() == [train[i].position_index for i in range(6)]
+    model.zero_grad()
+    d_total, d_logs = task.loss(describe)
+    d_total.backward()  # the observed motion's object: its own loss, and the token into the CMT
+    assert "moved" in d_logs and model.object_token.moved[0].weight.grad.abs().sum() > 0
+    act = describe.action  # the CMT reads the joints and one more step, the moved object's class
+    model.eval()  # no dropout
+    memory = model.action_memory(act)
+    assert memory.mask.shape[1] == act.features.shape[1] + 1
+    later = act.features.clone()
+    later[:, 1:, :model.config.action.vision_dim] += 1.0  # vision after the first frame: never read
+    same = model.action_memory(dataclasses.replace(act, features=later))
+    assert all(torch.allclose(a, b) for a, b in zip(memory.keys, same.keys))
     # a checkpoint keeps the heads (training resumes with them); inference never reads them
     model.eval()
     s = dataset.split("test")[0]
     want = model.execute(["push red"], [(s.joints[0], s.vision[0])])[0]
     loaded = CrossModel.from_pretrained(str(model.save_pretrained(tmp_path / "ckpt")))
     assert set(loaded.action_decoder.auxiliary) == {"verb", "arrangement"}  # the pointer is the target's head
+    assert loaded.object_token is not None
     np.testing.assert_allclose(loaded.execute(["push red"], [(s.joints[0], s.vision[0])])[0], want, atol=1e-5)
 
     off = load_config(None, [f"model.llm={tiny_dir('llama')}", "data.source=synthetic", "task.auxiliary_labels=false"])
     _, model2, task2 = build(off, dataset=dataset)
-    assert len(model2.action_decoder.auxiliary) == 0
+    assert len(model2.action_decoder.auxiliary) == 0 and model2.object_token is None
     batch2 = task2.batch("execute", "train", list(range(6)), None)
     assert batch2.labels is None and set(task2.loss(batch2)[1]) == {"loss", "language", "action"}

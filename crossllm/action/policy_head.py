@@ -153,6 +153,16 @@ class PolicyHead(nn.Module):
     def _pointer(self) -> tuple[str, _ObjectPointer] | None:
         return next(((n, h) for n, h in self.auxiliary.items() if isinstance(h, _ObjectPointer)), None)
 
+    def object_shape(self) -> tuple[int, int] | None:
+        """(objects, classes) of the object pointer; None without one."""
+        pointer = self._pointer()
+        return None if pointer is None else (pointer[1].shape[0], pointer[1].classes)
+
+    def read_objects(self, vision0: Tensor) -> Tensor:
+        """(B, V) first-frame vision -> (B, objects, classes) logits of the pointer's reader."""
+        head = self._pointer()[1]
+        return head.reader(vision0).view(len(vision0), *head.shape, head.classes)
+
     def _scene(self, vision0: Tensor, words: Tensor, mask: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
         """The scene tokens (B, S, width) and, with an object pointer, its logits and its reader's."""
         if (pointer := self._pointer()) is None:

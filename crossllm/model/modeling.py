@@ -276,11 +276,22 @@ class CrossModel(nn.Module):
         states, mask = self._command_states(text.input_ids, text.prompt_mask)
         self.action_decoder.fit_command_statistics(states, mask)
 
+    def add_auxiliary(self, name: str, shape: tuple[int, ...], classes: int) -> None:
+        """A task's label for the policy head (:meth:`PolicyHead.add_auxiliary`); none for the LSTM."""
+        if isinstance(getattr(self, "action_decoder", None), PolicyHead):
+            self.action_decoder.add_auxiliary(name, shape, classes)
+            self._objects_labelled()
+
+    def _objects_labelled(self) -> None:
+        """Where the policy head reads the scene as objects, a method may build on its reader
+        (the CMT: :class:`crossllm.action.object_token.ObjectToken`)."""
+
     def prepare_state(self, state: dict[str, Tensor]) -> None:
         """Before a saved state loads: build the parts it holds that the data made (the policy
-        head's auxiliary heads, sized by the task's labels)."""
+        head's auxiliary heads, sized by the task's labels, and what a method built on them)."""
         if isinstance(getattr(self, "action_decoder", None), PolicyHead):
             self.action_decoder.add_auxiliary_from_state(state, "action_decoder.")
+            self._objects_labelled()
 
     # ------------------------------------------------------------------ actions
     def rest_action(self, batch: int, steps: int | None = None, lengths: Tensor | None = None) -> ActionBatch:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import torch
 
+from ..action.object_token import MOVED
 from ..action.policy_head import TARGET
 from .base import SignalBatch, Task, register_task
 from .phrasing import read_paraphrases, read_phrasings, rephrase
@@ -59,12 +60,17 @@ class NicoTask(Task):
               variant: int | None = None) -> SignalBatch:
         batch = self._batch(signal, split, indices, rng, variant)
         whole = ("execute", "repeat_action") + (("describe",) if self.cfg.task.describe_action == "trajectory" else ())
-        if self.cfg.task.auxiliary_labels and signal in whole:  # what the drawn demonstration did, and where
-            samples = [self.samples(split)[i] for i in indices]
+        if not self.cfg.task.auxiliary_labels or signal not in whole + ("describe",):
+            return batch
+        samples = [self.samples(split)[i] for i in indices]
+        target = torch.tensor([s.position_index for s in samples])
+        batch.labels = {}
+        if signal in whole:  # what the drawn demonstration did, and where
             palette, verbs = self._vocabulary()
-            batch.labels = {"verb": torch.tensor([verbs.index(s.verb) for s in samples]),
-                            TARGET: torch.tensor([s.position_index for s in samples]),
+            batch.labels = {"verb": torch.tensor([verbs.index(s.verb) for s in samples]), TARGET: target,
                             "arrangement": torch.tensor([[palette.index(c) for c in s.arrangement] for s in samples])}
+        if signal != "execute":  # an observed motion: which cube it moved (crossllm/action/object_token.py)
+            batch.labels[MOVED] = target
         return batch
 
     def auxiliary_labels(self) -> dict[str, tuple[tuple[int, ...], int]]:

@@ -72,8 +72,7 @@ def build(cfg: RunConfig, dataset=None, model=None):
     _fit_language_length(cfg, model)
     task = task_cls(cfg, dataset, model)
     for name, (shape, classes) in task.auxiliary_labels().items():  # CLANT: verb, target cube, arrangement
-        if hasattr(model.action_decoder, "add_auxiliary"):
-            model.action_decoder.add_auxiliary(name, shape, classes)
+        model.add_auxiliary(name, shape, classes)
     model.fit_command_statistics(command_prompts(task))  # the policy head's command input, standardised
     return dataset, model, task
 

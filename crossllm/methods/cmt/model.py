@@ -12,6 +12,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from ...action.lstm import ActionBatch, ActionEncoder
+from ...action.object_token import MOVED, ObjectToken
 from ...model.cmt import ActionMemory, CrossmodalTransformer
 from ...model.modeling import CrossModel, CrossOutput, generate_in_chunks
 from ...model.text import IGNORE, TextBatch
@@ -85,6 +86,14 @@ class CMTModel(CrossModel):
                                          c.layers, c.heads, c.ff, c.dropout, c.residual_init,
                                          self.adapter.query_norm if c.query_norm else None, c.activation)
         self._build_action_decoder(self.cmt.width)
+        self.object_token = None  # built with the policy head's object pointer (_objects_labelled)
+
+    def _objects_labelled(self) -> None:
+        shape = self.action_decoder.object_shape()
+        if shape is not None and self.object_token is None:
+            a, p = self.config.action, next(self.action_encoder.parameters())
+            self.object_token = ObjectToken(a.vision_dim, a.joint_dim, *shape, self.action_encoder.output_size
+                                            ).to(device=p.device, dtype=p.dtype)
 
     def summary(self) -> str:
         return f"{super().summary()}, CMT width {self.cmt.width}"
@@ -123,7 +132,14 @@ class CMTModel(CrossModel):
         return memory
 
     def _encode(self, features: Tensor, lengths: Tensor, mask: Tensor) -> ActionMemory:
-        return self.cmt.memory(self.action_encoder(features, lengths), mask)
+        if self.object_token is None:
+            return self.cmt.memory(self.action_encoder(features, lengths), mask)
+        # the joints through the encoder, the moved object's class as one more step
+        encoded = self.action_encoder(self.object_token.blind(features), lengths)
+        objects = self.action_decoder.read_objects(features[:, 0, :self.config.action.vision_dim])
+        token, _ = self.object_token(features, lengths, objects)
+        return self.cmt.memory(torch.cat([encoded, token[:, None].to(encoded.dtype)], 1),
+                               torch.cat([mask, mask.new_ones(len(mask), 1)], 1))
 
     def _action_memory(self, action: ActionBatch) -> ActionMemory:
         if not self.config.cmt.null_baseline:
@@ -156,6 +172,8 @@ class CMTModel(CrossModel):
         w = text.prompt_mask.unsqueeze(-1).to(h.dtype)
         pooled = (h * w).sum(1) / w.sum(1).clamp(min=1.0)
         traj, aux = self.decode_joints(text, action, pooled) if joints else (None, None)
+        if aux is not None and self.object_token is not None and bool((action.lengths > 1).all()):
+            aux[MOVED] = self.object_token.moved_logits(action.features, action.lengths)  # its own label
         out_logits = None
         if logits and self.is_encoder_decoder and text.labels is not None:
             # the decoder inputs HF would derive from the labels, without the loss HF would
