@@ -34,6 +34,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from ..errors import CheckpointError
+
 AUXILIARY_PREFIX = "auxiliary."
 # the label that says which of the scene's objects a sample's action is done to (shape (),
 # one class per object): with a per-object label it supervises the object pointer
@@ -148,6 +150,10 @@ class PolicyHead(nn.Module):
         for key, spec in state.items():
             if key.startswith(head) and key.endswith(".spec"):
                 classes, *shape = (int(v) for v in spec.tolist())  # both kinds: [classes, *shape]
+                if len(shape) == 1 and key[:-len("spec")] + "proj.weight" in state:
+                    raise CheckpointError(f"the policy head's label {key[len(head):-len('.spec')]!r} in this "
+                                          "checkpoint is a pooled head, from before the scene was read as "
+                                          "objects (the object pointer); train the model again")
                 self.add_auxiliary(key[len(head):-len(".spec")], tuple(shape), classes)
 
     def _pointer(self) -> tuple[str, _ObjectPointer] | None:
