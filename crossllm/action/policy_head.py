@@ -24,7 +24,10 @@ learned vector of the object pointed at: where it is, nothing of what it is. The
 flat vector, the scene teaches the head which position a colour word went with in training,
 and a (colour, position) pair that no training command named fails (compositional split:
 1 % action right). The pointer has no way to learn that prior: its key sees a colour, never
-a position, and the reader learns from its own label only (its output is detached).
+a position, and the reader learns from its own label only (its output is detached). The
+trajectory decoder then reads the labels' concepts only, as a concept bottleneck model does:
+the pointed object, the pose and each command-level label's predicted distribution (the
+verb), not the mixed tokens, which still hold the colour word (:meth:`PolicyHead._concept_memory`).
 """
 from __future__ import annotations
 
@@ -114,6 +117,7 @@ class PolicyHead(nn.Module):
         nn.init.zeros_(self.out.weight)  # starts by holding the first pose
         nn.init.zeros_(self.out.bias)
         self.auxiliary = nn.ModuleDict()
+        self.concepts = nn.ModuleDict()  # with the object pointer: the decoder's view of each label
 
     @torch.no_grad()
     def fit_command_statistics(self, states: Tensor, mask: Tensor) -> None:
@@ -143,6 +147,18 @@ class PolicyHead(nn.Module):
             else:
                 head = _AuxiliaryHead(self.width, shape, classes)
             self.auxiliary[name] = head.to(self.out.weight.device)
+        self._sync_concepts()
+
+    def _sync_concepts(self) -> None:
+        """With the object pointer, an embedding for each pooled label (:meth:`_concept_memory`)."""
+        if self._pointer() is None:
+            return
+        for name, head in self.auxiliary.items():
+            if isinstance(head, _AuxiliaryHead) and name not in self.concepts:
+                with torch.random.fork_rng(devices=[]):
+                    torch.manual_seed(zlib.crc32(b"concept." + name.encode()))
+                    self.concepts[name] = nn.Linear(int(torch.Size(head.shape).numel()) * head.classes,
+                                                    self.width).to(self.out.weight.device)
 
     def add_auxiliary_from_state(self, state: dict[str, Tensor], prefix: str) -> None:
         """Rebuild the auxiliary heads a saved state (keys under ``prefix``) holds."""
@@ -179,8 +195,9 @@ class PolicyHead(nn.Module):
 
     def memory(self, command: Tensor, command_mask: Tensor, first_joints: Tensor, vision0: Tensor,
                context: Tensor | None = None, context_mask: Tensor | None = None
-               ) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
-        """The mixed conditioning tokens, their mask, and the object pointer's logits ({} without one)."""
+               ) -> tuple[Tensor, Tensor, dict[str, Tensor], list[Tensor]]:
+        """The mixed conditioning tokens, their mask, the object pointer's logits ({} without
+        one), and the scene and pose tokens as they went in."""
         z = ((command.float() - self.command_mean) / self.command_std).to(self.words.weight.dtype)
         words = self.words(z) + self.kind[0]
         b = len(first_joints)
@@ -192,10 +209,22 @@ class PolicyHead(nn.Module):
             seen = command_mask.new_zeros(b).bool() if context_mask is None else context_mask.bool()
             mask.append(seen[:, None])
         scene, read = self._scene(vision0.to(words.dtype), torch.cat(tokens, 1), torch.cat(mask, 1))
-        tokens += [scene, (self.pose(first_joints.to(words.dtype)) + self.kind[-2])[:, None]]
+        given = [scene, (self.pose(first_joints.to(words.dtype)) + self.kind[-2])[:, None]]
+        tokens += given
         mask.append(command_mask.new_ones(b, scene.shape[1] + 1).bool())
         mask = torch.cat(mask, 1)
-        return self.encoder(torch.cat(tokens, 1), src_key_padding_mask=~mask), mask, read
+        return self.encoder(torch.cat(tokens, 1), src_key_padding_mask=~mask), mask, read, given
+
+    def _concept_memory(self, given: list[Tensor], logits: dict[str, Tensor]) -> Tensor:
+        """What the decoder reads with the object pointer: the pointed object's token, the pose
+        token, and one token per command-level label, its predicted distribution (detached:
+        each head learns from its label) through that label's embedding. Why: the mixed tokens
+        carry the command's words, and the decoder then ties a colour word to the positions
+        training showed it at (compositional split: "push red" at a held-out position drew the
+        push of the cube training showed red at, though the pointer had the right cube)."""
+        concepts = [self.concepts[n](torch.softmax(logits[n].detach().float(), -1).flatten(1).to(given[0].dtype))
+                    for n in self.concepts]
+        return torch.cat([*given, torch.stack(concepts, 1)] if concepts else given, 1)
 
     def auxiliary_logits(self, memory: Tensor, mask: Tensor) -> dict[str, Tensor]:
         """``{name: (B, *shape, classes)}`` for each pooled head :meth:`add_auxiliary` made (the
@@ -214,14 +243,18 @@ class PolicyHead(nn.Module):
         if steps > self.horizon - 1:
             raise ValueError(f"the policy head predicts {self.horizon - 1} steps after the first "
                              f"(model.action.horizon = {self.horizon}), {steps} were asked for")
-        memory, mask, read = self.memory(command, command_mask, first_joints, vision0, context, context_mask)
+        memory, mask, read, given = self.memory(command, command_mask, first_joints, vision0, context, context_mask)
+        logits = {**self.auxiliary_logits(memory, mask), **read}
         queries = self.positions[:steps].expand(len(memory), -1, -1)
-        h = self.decoder(queries, memory, memory_key_padding_mask=~mask)
+        if self._pointer() is not None:
+            h = self.decoder(queries, self._concept_memory(given, logits))
+        else:
+            h = self.decoder(queries, memory, memory_key_padding_mask=~mask)
         joints = first_joints[:, None].to(h.dtype) + self.out(self.norm(h))
         if not self.training:  # no bound to saturate in training; the data's range at inference
             joints = joints.clamp(-1.0, 1.0)
         if return_auxiliary:
-            return joints, {**self.auxiliary_logits(memory, mask), **read}
+            return joints, logits
         return joints
 
 
