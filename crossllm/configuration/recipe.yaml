@@ -20,8 +20,10 @@ train:
   max_steps: 2500
   batch_size: 16
   lr: 3.0e-4
-  # W must reach |W·x| ~ |h| per token; the policy head trains at about 1e-3
-  lr_scale: {cmt.residual: 10.0, action_decoder: 3.0, action_encoder: 2.0, cmt.action_in: 2.0}
+  # W must reach |W·x| ~ |h| per token; the policy head trains at about 1e-3; the object
+  # token's "which cube moved" learns on describe and repeat-action steps only (at 1x: 0.44
+  # nats of 1.10 after 2,500 steps, and describe names the wrong cube's colour)
+  lr_scale: {cmt.residual: 10.0, action_decoder: 3.0, action_encoder: 2.0, cmt.action_in: 2.0, object_token: 10.0}
   loss: mixed
   save_every: 4
   schedule: cosine

@@ -61,6 +61,9 @@ class CrossModel(nn.Module):
     # DDP must look for parameters without a gradient when some signal leaves some trainable
     # parameters out of the loss (LoRA above the split and the translate h-vector loss)
     ddp_find_unused_parameters: ClassVar[bool] = False
+    # parts a method builds only where the data's labels allow (the CMT's object token):
+    # train.lr_scale may name them for every data set
+    data_built_parts: ClassVar[tuple[str, ...]] = ("object_token",)
 
     def __init__(self, llm: nn.Module, tokenizer, config: ModelConfig | None = None,
                  resolved: ResolvedLLM | None = None, normalizers: Normalizers | None = None,

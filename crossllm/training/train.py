@@ -349,7 +349,8 @@ def param_groups(model, scales: dict[str, float] | None) -> list[dict]:
     """Trainable parameters grouped by ``train.lr_scale`` (longest matching name prefix)."""
     scales = scales or {}
     names = [n for n, p in model.named_parameters() if p.requires_grad]
-    unused = [k for k in scales if not any(n.startswith(k) for n in names)]
+    optional = getattr(model, "data_built_parts", ())  # absent where the data has no labels for them
+    unused = [k for k in scales if not any(n.startswith(k) for n in names) and k not in optional]
     if unused:
         roots = sorted({n.split(".")[0] for n in names})
         raise ConfigError(f"train.lr_scale: no trainable parameter starts with {unused}; "
