@@ -19,7 +19,7 @@ import pytest
 from crossllm import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
-STEPS = 400
+STEPS = 300
 # The shipped recipe with more describe steps: describe learns its verbs from text steps, and
 # the policy head learns execute in far fewer steps than the recipe gives it.
 MIX = ["task.signals={translate: 0.03, describe: 0.45, execute: 0.4, repeat_action: 0.07, repeat_language: 0.05}"]

@@ -71,3 +71,17 @@ def test_held_out_colour_position_pairs(pointer):
         assert got >= 0.9, got
     else:  # the flat reading: the slot training showed with the colour, never the held-out one
         assert got <= 0.3, got
+
+
+def test_a_checkpoint_from_before_the_pointer_is_refused_with_what_to_do():
+    from crossllm.errors import CheckpointError
+
+    old = {"action_decoder.auxiliary.arrangement.spec": torch.tensor([COLOURS, SLOTS]),
+           "action_decoder.auxiliary.arrangement.proj.weight": torch.zeros(SLOTS * COLOURS, 32)}
+    with pytest.raises(CheckpointError, match="train the model again"):
+        PolicyHead(WORDS, VISION, JOINTS, STEPS + 1, width=32).add_auxiliary_from_state(old, "action_decoder.")
+    new = PolicyHead(WORDS, VISION, JOINTS, STEPS + 1, width=32)
+    new.add_auxiliary("arrangement", (SLOTS,), COLOURS)
+    rebuilt = PolicyHead(WORDS, VISION, JOINTS, STEPS + 1, width=32)
+    rebuilt.add_auxiliary_from_state({f"action_decoder.{k}": v for k, v in new.state_dict().items()}, "action_decoder.")
+    assert rebuilt.state_dict().keys() == new.state_dict().keys()
