@@ -79,4 +79,6 @@ def test_train_seed_seeds_the_new_modules(tiny_dir, tmp_path):
     from_cfg = weights(4)  # the same weights as the API's seed=4 (normalisers differ: fitted on the data)
     # what the data fits (normalisers; the policy head's command statistics) is not drawn
     fitted = ("normalizers", "action_decoder.command_")
-    assert all(torch.equal(direct[k], from_cfg[k]) for k in direct if not k.startswith(fitted))
+    assert all(torch.equal(direct[k], from_cfg[k]) for k in direct if k in from_cfg and not k.startswith(fitted))
+    # the data's per-object label replaces the flat scene reading by the object pointer
+    assert set(direct) - set(from_cfg) == {"action_decoder.scene.weight", "action_decoder.scene.bias"}

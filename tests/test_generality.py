@@ -31,7 +31,7 @@ def _train(tiny_dir, family: str, dataset, steps: int, tmp_path, extra=()):
 @pytest.mark.parametrize("family", ["t5", "llama"])
 def test_the_recipe_executes_the_command_on_a_tiny_llm(tiny_dir, tmp_path, family):
     dataset = make_synthetic(n_arrangements=8)
-    got = nearest_command_following(_train(tiny_dir, family, dataset, 400, tmp_path), dataset, "train")
+    got = nearest_command_following(_train(tiny_dir, family, dataset, 600, tmp_path), dataset, "train")
     assert got["own"] >= 0.6 and got["other"] >= 0.45, got  # a command-blind model: <= 1/9 own
 
 
