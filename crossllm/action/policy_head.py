@@ -76,11 +76,15 @@ class _ObjectPointer(nn.Module):
         self.query = nn.Linear(width, width)
         self.slots = nn.Parameter(torch.randn(objects, width))
 
+    def read(self, vision0: Tensor) -> Tensor:
+        """(B, V) first-frame vision -> (B, objects, classes) logits of each object's class."""
+        return self.reader(vision0).view(len(vision0), *self.shape, self.classes)
+
     def forward(self, vision0: Tensor, words: Tensor, mask: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """(B, V), words (B, L, width) with mask (B, L) (the command's tokens and the observed
         motion's, which name the object) -> (reader logits (B, objects, classes), pointer
         logits (B, objects), the pointed object's token (B, 1, width))."""
-        logits = self.reader(vision0).view(len(vision0), *self.shape, self.classes)
+        logits = self.read(vision0)
         keys = self.key(torch.softmax(logits.detach().float(), -1).to(words.dtype))
         w = mask.unsqueeze(-1).to(words.dtype)
         query = self.query((words * w).sum(1) / w.sum(1).clamp(min=1))
@@ -130,8 +134,8 @@ class PolicyHead(nn.Module):
         self.command_std.copy_(std.clamp(min=1e-3 * float(std.max()) + 1e-8))
 
     def add_auxiliary(self, name: str, shape: tuple[int, ...], classes: int) -> None:
-        """A classification head for a label of ``shape`` per sample (``()`` or ``(k,)``) with
-        ``classes`` values, read from the mixed tokens' mean."""
+        """A head for a label of ``shape`` per sample with ``classes`` values: ``()``, a classifier
+        on the mixed tokens' mean; ``(k,)``, one value per object, the object pointer."""
         if name in self.auxiliary or (name == TARGET and self._pointer() is not None):
             return  # with a pointer, the pointer's logits are the target's
         if len(shape) == 1 and self._pointer() is not None:
@@ -182,8 +186,7 @@ class PolicyHead(nn.Module):
 
     def read_objects(self, vision0: Tensor) -> Tensor:
         """(B, V) first-frame vision -> (B, objects, classes) logits of the pointer's reader."""
-        head = self._pointer()[1]
-        return head.reader(vision0).view(len(vision0), *head.shape, head.classes)
+        return self._pointer()[1].read(vision0)
 
     def _scene(self, vision0: Tensor, words: Tensor, mask: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
         """The scene tokens (B, S, width) and, with an object pointer, its logits and its reader's."""

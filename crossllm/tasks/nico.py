@@ -75,7 +75,8 @@ class NicoTask(Task):
 
     def auxiliary_labels(self) -> dict[str, tuple[tuple[int, ...], int]]:
         """CLANT's symbolic labels, sized by the data set: the verb, the position of the cube the
-        action is done to (the policy head's ``target``), the colour at each position. ``task.auxiliary_labels: false`` turns them off."""
+        action is done to (the policy head's ``target``), the colour at each position.
+        ``task.auxiliary_labels: false`` turns them off."""
         if not self.cfg.task.auxiliary_labels:
             return {}
         palette, verbs = self._vocabulary()
